@@ -1,0 +1,145 @@
+"""`cosim bench lockstep`: our lock-step core against raw Zenoh and HELICS, side by side.
+
+All figures come from one invocation on one machine, so the ratios are what matter; the
+absolute numbers move with the machine's load. Steps per second are measured over the
+stepping phase only (start-up, process launch and writing the run folder excluded).
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import messages
+from orchestrator import baselines
+from orchestrator.config import load_experiment_text
+from orchestrator.run import execute
+
+log = logging.getLogger("cosim.bench")
+
+BENCH_EXPERIMENT = """
+name = "bench-lockstep"
+dt = 0.001
+steps = {steps}
+seed = 7
+mode = "{mode}"
+
+[recording]
+plot = false
+
+[participants.plant]
+kind = "mujoco"
+model = "atdic_arm"
+initial_q = [0.2, 0.5]
+
+[participants.controller]
+kind = "controller"
+law = "pd"
+kp = [300.0, 300.0]
+kd = [30.0, 30.0]
+
+[participants.controller.trajectory]
+type = "sinusoid"
+offset = [0.2, 0.5]
+amplitude = [0.3, 0.3]
+frequency = [0.5, 0.5]
+phase = [0.0, 0.0]
+
+[links.state]
+from = "plant.state"
+to = "controller.state"
+
+[links.command]
+from = "controller.command"
+to = "plant.command"
+delay = {delay}
+initial = {{ mode = "torque", u = [0.0, 0.0] }}
+"""
+
+
+def _experiment(steps: int, mode: str = "lockstep", delay: int = 0, base: Path | None = None):
+    text = BENCH_EXPERIMENT.format(steps=steps, mode=mode, delay=delay)
+    base = base or Path(tempfile.gettempdir())
+    path = base / f"bench-{mode}-d{delay}.toml"
+    path.write_text(text)
+    return load_experiment_text(text, base_dir=base, source=str(path))
+
+
+def _run(exp, out: Path, *, in_process: bool) -> float:
+    code, _folder, summary = execute(exp, out, in_process=in_process, quiet=True)
+    if code != 0:
+        raise RuntimeError(f"benchmark run failed: {summary['reason']}")
+    return float(summary["steps_per_second"])
+
+
+def joint_state_payload() -> bytes:
+    """The bytes of one plant state message, so references carry the same payload."""
+    state = messages.JointState(q=np.array([0.1, 0.2]), dq=np.array([0.3, 0.4]),
+                                tau=np.array([1.0, 2.0]), ee_pos=np.array([0.5, 0.0, 0.6]))
+    return messages.encode(state, run="bench-lockstep-20260101-000000-abcdef", src="plant",
+                           port="state", k=123456)
+
+
+def bench_lockstep(steps: int = 5000, quick: bool = False) -> dict[str, Any]:
+    """Steps per second of each configuration and the ratios between them."""
+    if quick:
+        steps = min(steps, 1500)
+    result: dict[str, Any] = {"steps": steps}
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        base = Path(tmp)
+        in_process_steps = max(steps * 10, 20000)
+        result["in_process"] = _run(_experiment(in_process_steps, base=base), base / "inproc",
+                                    in_process=True)
+        result["distributed"] = _run(_experiment(steps, base=base), base / "dist",
+                                     in_process=False)
+        result["distributed_delay1"] = _run(_experiment(steps, delay=1, base=base),
+                                            base / "dist-d1", in_process=False)
+        result["strict"] = _run(_experiment(steps, mode="strict", base=base), base / "strict",
+                                in_process=False)
+    payload = joint_state_payload()
+    result["payload_bytes"] = len(payload)
+    result["zenoh_roundtrip"] = baselines.zenoh_roundtrip(steps, payload)
+    try:
+        result["helics"] = baselines.helics_exchange(steps, payload)
+    except ImportError as err:
+        log.warning("HELICS not installed (pip install 'cosim[bench]'): %s", err)
+        result["helics"] = None
+    ratios = {
+        "distributed_over_zenoh_roundtrip": result["distributed"] / result["zenoh_roundtrip"],
+        "delay1_over_delay0": result["distributed_delay1"] / result["distributed"],
+        "in_process_over_distributed": result["in_process"] / result["distributed"],
+        "strict_over_distributed": result["strict"] / result["distributed"],
+    }
+    if result["helics"]:
+        ratios["distributed_over_helics"] = result["distributed"] / result["helics"]
+    result["ratios"] = ratios
+    result["targets"] = {
+        "distributed_over_zenoh_roundtrip": ">= 0.8",
+        "in_process": ">= 50000 steps/s",
+        "delay1_over_delay0": "> 1",
+    }
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    rows = [
+        ("in-process", result["in_process"]),
+        ("distributed (lock-step, d=0)", result["distributed"]),
+        ("distributed (lock-step, d=1)", result["distributed_delay1"]),
+        ("distributed (strict barrier)", result["strict"]),
+        ("raw zenoh round trip", result["zenoh_roundtrip"]),
+        ("HELICS (broker + 2 federates)", result["helics"]),
+    ]
+    lines = [f"lock-step benchmark, 2-DoF arm + PD, {result['steps']} steps, "
+             f"payload {result['payload_bytes']} B"]
+    for label, value in rows:
+        shown = "n/a (helics not installed)" if value is None else f"{value:12,.0f} steps/s"
+        lines.append(f"  {label:32s} {shown}")
+    lines.append("ratios:")
+    for key, value in result["ratios"].items():
+        lines.append(f"  {key:36s} {value:6.2f}")
+    return "\n".join(lines)

@@ -1,0 +1,165 @@
+"""The `cosim` command line: run, serve, inspect and bench; argument parsing stays here."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from services.runtime.params import ExperimentError
+
+log = logging.getLogger("cosim")
+
+
+def _setup_logging(verbose: bool) -> None:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from orchestrator.config import load_experiment
+    from orchestrator.run import execute
+
+    try:
+        exp = load_experiment(args.experiment, overrides=args.set or [], seed=args.seed)
+    except ExperimentError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.in_process and args.external:
+        print("error: --in-process and --external exclude each other", file=sys.stderr)
+        return 2
+    code, folder, summary = execute(
+        exp, Path(args.out) if args.out else None, in_process=args.in_process,
+        external=args.external, listen=args.listen, quiet=args.quiet,
+    )
+    _print_summary(summary, folder.path)
+    return code
+
+
+def _print_summary(summary: dict, folder: Path) -> None:
+    status = summary["status"]
+    print(f"run {summary['run_id']}: {status}  "
+          f"({summary['steps_completed']}/{summary['steps_total']} steps, "
+          f"{summary['steps_per_second']:,.0f} steps/s, {summary['execution']})")
+    if summary.get("reason"):
+        print(f"  reason: {summary['reason']}")
+    for controller, m in summary.get("metrics", {}).get("tracking", {}).items():
+        rmse = ", ".join(f"{v:.3g}" for v in m["joint_rmse_rad"])
+        print(f"  {controller}: joint RMSE [{rmse}] rad, end-effector RMSE "
+              f"{m['ee_rmse_m'] * 1000:.3g} mm (max {m['ee_max_error_m'] * 1000:.3g} mm)")
+    print(f"  run folder: {folder}")
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from services.runtime.node import serve
+
+    return serve(args.participant, Path(args.experiment), connect=args.connect,
+                 listen=args.listen, run_id=args.run_id, timeout=args.timeout)
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    path = Path(args.run)
+    summary_path = path / "summary.json" if path.is_dir() else path
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        print(f"error: cannot read {summary_path}: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    _print_summary(summary, path)
+    for name, info in summary.get("participants", {}).items():
+        figures = ", ".join(
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items()
+        )
+        print(f"  {name}: {figures}")
+    for name, link in summary.get("links", {}).items():
+        print(f"  link {name}: {link['from']} -> {link['to']} delay {link['delay_steps']} steps"
+              f"{' jitter ' + link['jitter']['dist'] if link.get('jitter') else ''}"
+              f"{' drop ' + str(link['drop']) if link.get('drop') else ''}")
+    if summary.get("realtime"):
+        print(f"  realtime: {summary['realtime']}")
+    return 0 if summary.get("status") == "completed" else 1
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from orchestrator.bench import bench_lockstep
+
+    result = bench_lockstep(steps=args.steps, quick=args.quick)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        from orchestrator.bench import format_table
+
+        print(format_table(result))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run an experiment file and write a run folder")
+    run.add_argument("experiment", help="experiment TOML file")
+    run.add_argument("--in-process", action="store_true",
+                     help="all participants in this process (same results, faster)")
+    run.add_argument("--external", action="store_true",
+                     help="wait for participants started with `cosim serve` instead of "
+                     "launching them")
+    run.add_argument("--listen", help="Zenoh endpoint the orchestrator listens on "
+                     "(default: a free port on 127.0.0.1)")
+    run.add_argument("--out", help="run folder (default runs/<run id>)")
+    run.add_argument("--seed", type=int, help="override the experiment seed")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a value, e.g. --set links.command.delay=3")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    run.set_defaults(func=_cmd_run)
+
+    serve = sub.add_parser("serve", help="run one participant of an experiment on its own")
+    serve.add_argument("participant")
+    serve.add_argument("--experiment", required=True, help="experiment TOML file")
+    serve.add_argument("--connect", required=True, help="orchestrator endpoint, e.g. "
+                       "tcp/127.0.0.1:7447")
+    serve.add_argument("--listen", default="tcp/127.0.0.1:0",
+                       help="endpoint this participant listens on for its peers")
+    serve.add_argument("--run-id", help="join only the run with this id")
+    serve.add_argument("--timeout", type=float, default=60.0,
+                       help="seconds to wait for the orchestrator")
+    serve.set_defaults(func=_cmd_serve)
+
+    inspect = sub.add_parser("inspect", help="print a run's summary")
+    inspect.add_argument("run", help="run folder")
+    inspect.add_argument("--json", action="store_true")
+    inspect.set_defaults(func=_cmd_inspect)
+
+    bench = sub.add_parser("bench", help="benchmarks")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    lockstep = bench_sub.add_parser("lockstep", help="steps/s of the lock-step core vs "
+                                    "raw Zenoh and HELICS")
+    lockstep.add_argument("--json", action="store_true")
+    lockstep.add_argument("--steps", type=int, default=5000)
+    lockstep.add_argument("--quick", action="store_true", help="fewer steps")
+    lockstep.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _setup_logging(args.verbose)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,608 @@
+"""Experiment files: TOML parsed once, with every problem reported together, into frozen types.
+
+Decisions not spelled out elsewhere:
+
+- Durations are numbers of seconds for ``dt``/``duration``; a link ``delay`` is either an
+  integer number of steps or a string with a unit ("3ms", "250us", "0.01s"), rounded to the
+  nearest whole step (half a step rounds up) and the rounding is reported in the resolved
+  experiment. Jitter parameters follow the same rule per value.
+- Jitter draws are continuous and rounded to the nearest whole step, then clipped at 0, so
+  a message is never visible before the link's fixed delay.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import messages
+from services.registry import BuildContext, PortTable, get_kind, kind_names
+from services.runtime.params import ExperimentError, Problems, TableReader, join
+
+MODES = ("lockstep", "strict", "realtime")
+JITTER_DISTRIBUTIONS = ("uniform", "normal", "exponential", "empirical")
+FAULT_KINDS = ("crash", "exit", "hang", "nan", "corrupt")
+_UNIT_SECONDS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+_DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(s|ms|us|µs|ns)\s*$")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+
+
+@dataclass(frozen=True, slots=True)
+class Jitter:
+    """A jitter distribution, parameters already in (fractional) steps."""
+
+    dist: str
+    params: tuple[tuple[str, float], ...] = ()
+    values: tuple[float, ...] = ()
+
+    def param(self, name: str) -> float:
+        return dict(self.params)[name]
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    """One link from a producer's output to a consumer's input."""
+
+    name: str
+    src: str
+    src_port: str
+    dst: str
+    dst_port: str
+    message_type: type
+    delay_steps: int
+    delay_note: str
+    jitter: Jitter | None
+    drop: float
+    initial: Any
+
+    @property
+    def key(self) -> str:
+        return f"{self.src}.{self.src_port}"
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    """A fault to inject into a participant (for testing how a run fails)."""
+
+    kind: str
+    at_step: int
+    port: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ParticipantConfig:
+    """A configured participant: its kind, its parsed parameters and its declared ports."""
+
+    name: str
+    kind: str
+    period: int
+    params: Any
+    ports: PortTable
+    fault: Fault | None
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingConfig:
+    enabled: bool = True
+    ports: tuple[str, ...] = ("*",)
+    plot: bool = True
+
+    def records(self, channel: str) -> bool:
+        """Whether a channel such as "plant.state" is recorded (patterns: "*", "plant.*")."""
+        if not self.enabled:
+            return False
+        for pattern in self.ports:
+            if pattern == "*" or pattern == channel:
+                return True
+            if pattern.endswith(".*") and channel.startswith(pattern[:-1]):
+                return True
+        return False
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A whole experiment, validated; ``raw`` is the TOML table it came from (after --set)."""
+
+    name: str
+    description: str
+    dt: float
+    steps: int
+    seed: int
+    mode: str
+    realtime_factor: float
+    max_lag: float | None
+    step_deadline: float
+    startup_timeout: float
+    grant_window: int
+    recording: RecordingConfig
+    participants: Mapping[str, ParticipantConfig]
+    links: Mapping[str, LinkConfig]
+    raw: Mapping[str, Any]
+    base_dir: Path
+    source: str
+    notes: tuple[str, ...] = field(default=())
+
+    def context(self, name: str) -> BuildContext:
+        return BuildContext(
+            name=name, dt=self.dt, steps=self.steps, seed=self.seed, base_dir=self.base_dir
+        )
+
+    def inputs_of(self, name: str) -> list[LinkConfig]:
+        return [link for link in self.links.values() if link.dst == name]
+
+    def outputs_of(self, name: str) -> list[LinkConfig]:
+        return [link for link in self.links.values() if link.src == name]
+
+
+def parse_duration(value: Any, path: str, problems: Problems) -> float | None:
+    """Seconds from "3ms"/"0.5s"/"250us"; None (and a problem) when it is not one."""
+    if isinstance(value, str):
+        match = _DURATION.match(value)
+        if match:
+            return float(match.group(1)) * _UNIT_SECONDS[match.group(2)]
+    problems.add(path, "expected a duration such as \"3ms\", \"250us\" or \"0.01s\", "
+                 f"got {value!r}")
+    return None
+
+
+def _steps_value(
+    value: Any, path: str, problems: Problems, dt: float, *, integer: bool
+) -> tuple[float | None, str]:
+    """A step count from a number of steps or a duration string; with a note on rounding."""
+    if isinstance(value, bool):
+        problems.add(path, f"expected a number of steps or a duration string, got {value!r}")
+        return None, ""
+    if isinstance(value, (int, float)):
+        if integer and not isinstance(value, int):
+            problems.add(
+                path, f"a delay in steps must be an integer, got {value!r} "
+                "(write a duration string such as \"2.5ms\" for seconds)"
+            )
+            return None, ""
+        if not math.isfinite(value) or value < 0:
+            problems.add(path, f"must be a finite number >= 0, got {value!r}")
+            return None, ""
+        return float(value), f"{value} steps"
+    seconds = parse_duration(value, path, problems)
+    if seconds is None:
+        return None, ""
+    exact = seconds / dt
+    steps = math.floor(exact + 0.5) if integer else exact
+    note = f"{value} = {exact:g} steps at dt={dt:g} s"
+    if integer and abs(exact - steps) > 1e-9:
+        note += f", rounded to {steps} steps"
+    return float(steps), note
+
+
+def _parse_jitter(value: Any, path: str, problems: Problems, dt: float) -> Jitter | None:
+    reader = TableReader(value, path, problems)
+    dist = reader.string("dist", choices=JITTER_DISTRIBUTIONS)
+
+    def steps(key: str, default: Any = ...) -> float:
+        if default is not ... and not reader.has(key):
+            reader.raw(key, None)
+            return default
+        raw = reader.raw(key)
+        if raw is None:
+            return 0.0
+        number, _ = _steps_value(raw, join(path, key), problems, dt, integer=False)
+        return number if number is not None else 0.0
+
+    jitter: Jitter | None = None
+    if dist == "uniform":
+        low, high = steps("low", 0.0), steps("high")
+        if high < low:
+            problems.add(join(path, "high"), f"must be >= low ({low:g} steps), got {high:g}")
+        jitter = Jitter("uniform", (("low", low), ("high", high)))
+    elif dist == "normal":
+        jitter = Jitter("normal", (("mean", steps("mean")), ("std", steps("std"))))
+    elif dist == "exponential":
+        jitter = Jitter("exponential", (("mean", steps("mean")),))
+    elif dist == "empirical":
+        raw = reader.raw("values")
+        values: list[float] = []
+        if not isinstance(raw, list) or not raw:
+            problems.add(join(path, "values"), "expected a non-empty array of delays")
+        else:
+            for i, item in enumerate(raw):
+                number, _ = _steps_value(item, join(join(path, "values"), i), problems, dt,
+                                         integer=False)
+                if number is not None:
+                    values.append(number)
+        jitter = Jitter("empirical", values=tuple(values))
+    reader.done()
+    return jitter
+
+
+def message_from_table(
+    message_type: type, value: Any, path: str, problems: Problems
+) -> Any:
+    """A message of ``message_type`` from a TOML table of its fields (link initial values)."""
+    reader = TableReader(value, path, problems)
+    fields = message_type.__dataclass_fields__
+    kwargs: dict[str, Any] = {}
+    for name in fields:
+        raw = reader.raw(name)
+        where = join(path, name)
+        if raw is None:
+            continue
+        if name == "names":
+            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+                problems.add(where, "expected an array of strings")
+                continue
+            kwargs[name] = tuple(raw)
+        elif name in ("mode", "site"):
+            if not isinstance(raw, str):
+                problems.add(where, f"expected a string, got {raw!r}")
+                continue
+            kwargs[name] = raw
+        else:
+            if not isinstance(raw, list) or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in raw
+            ):
+                problems.add(where, "expected an array of numbers")
+                continue
+            kwargs[name] = messages.array(raw)
+    reader.done()
+    if len(kwargs) != len(fields):
+        return None
+    candidate = message_type(**kwargs)
+    # The codec is the one place that knows each type's rules; reuse it so an initial
+    # value is held to exactly the standard of a message arriving on the bus.
+    try:
+        messages.decode(messages.encode(candidate, run="check", src="experiment"))
+    except messages.DecodeError as err:
+        problems.add(join(path, err.field.removeprefix("body.")), err.reason)
+        return None
+    return candidate
+
+
+def _split_endpoint(value: Any, path: str, problems: Problems) -> tuple[str, str] | None:
+    if not isinstance(value, str) or value.count(".") != 1:
+        problems.add(path, f"expected \"participant.port\", got {value!r}")
+        return None
+    participant, port = value.split(".")
+    return participant, port
+
+
+def _parse_participant(
+    name: str, table: Any, path: str, problems: Problems, base_dir: Path, dt: float, steps: int,
+    seed: int,
+) -> ParticipantConfig | None:
+    if not _NAME.match(name) or name == "orchestrator":
+        problems.add(path, "participant names start with a letter and use letters, digits, "
+                     "'-' and '_' ('orchestrator' is reserved)")
+    reader = TableReader(table, path, problems)
+    kind_name = reader.string("kind", choices=kind_names())
+    period = reader.integer("period", 1, minimum=1)
+    fault = reader.custom("fault", _parse_fault, None)
+    result = None
+    if kind_name in kind_names():
+        kind = get_kind(kind_name)
+        ctx = BuildContext(name=name, dt=dt, steps=steps, seed=seed, base_dir=base_dir)
+        before = len(problems)
+        params = kind.parse(reader, ctx)
+        if len(problems) == before:
+            port_table = kind.ports(params)
+            if fault is not None and fault.port and fault.port not in port_table.outputs:
+                problems.add(join(join(path, "fault"), "port"),
+                             f"{name} has no output {fault.port!r}; outputs: "
+                             f"{', '.join(port_table.outputs)}")
+            result = ParticipantConfig(name, kind_name, period, params, port_table, fault)
+    reader.done()
+    return result
+
+
+def _parse_fault(value: Any, path: str, problems: Problems) -> Fault | None:
+    reader = TableReader(value, path, problems)
+    kind = reader.string("kind", choices=FAULT_KINDS)
+    at_step = reader.integer("at_step", minimum=0)
+    port = reader.string("port", "")
+    reader.done()
+    if kind in ("nan", "corrupt") and not port:
+        problems.add(join(path, "port"), f"fault kind {kind!r} needs the output port to spoil")
+    return Fault(kind, at_step, port)
+
+
+def _find_algebraic_loop(
+    participants: Mapping[str, ParticipantConfig], links: Mapping[str, LinkConfig]
+) -> list[LinkConfig] | None:
+    """A cycle of zero-delay links through feedthrough participants, as the links along it."""
+    edges: dict[str, list[LinkConfig]] = {}
+    for link in links.values():
+        src, dst = participants.get(link.src), participants.get(link.dst)
+        if src is None or dst is None or link.delay_steps != 0:
+            continue
+        # A producer without feedthrough computes step-k outputs before it reads step-k
+        # inputs, so a path through it never closes an algebraic loop.
+        if src.ports.feedthrough and dst.ports.feedthrough:
+            edges.setdefault(link.src, []).append(link)
+    state: dict[str, int] = {}
+    stack: list[LinkConfig] = []
+
+    def visit(node: str) -> list[LinkConfig] | None:
+        state[node] = 1
+        for link in edges.get(node, []):
+            if state.get(link.dst) == 1:
+                start = next(i for i, lk in enumerate(stack) if lk.src == link.dst) \
+                    if any(lk.src == link.dst for lk in stack) else len(stack)
+                return [*stack[start:], link]
+            if state.get(link.dst) is None:
+                stack.append(link)
+                found = visit(link.dst)
+                if found:
+                    return found
+                stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(edges):
+        if state.get(node) is None:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def parse_experiment(
+    raw: Mapping[str, Any], *, base_dir: Path, source: str = "experiment"
+) -> Experiment:
+    """Validate a TOML table into an Experiment; raise ExperimentError listing every problem."""
+    problems = Problems()
+    raw = copy.deepcopy(dict(raw))
+    top = TableReader(raw, "", problems)
+    name = top.string("name", Path(source).stem or "experiment")
+    description = top.string("description", "")
+    dt = top.number("dt", exclusive_minimum=0.0)
+    duration = top.number("duration", None, exclusive_minimum=0.0)
+    steps_given = top.integer("steps", None, minimum=1)
+    seed = top.integer("seed", 0, minimum=0)
+    mode = top.string("mode", "lockstep", choices=MODES)
+    realtime_factor = top.number("realtime_factor", 1.0, exclusive_minimum=0.0)
+    max_lag = top.number("max_lag", None, exclusive_minimum=0.0)
+    step_deadline = top.number("step_deadline", 5.0, exclusive_minimum=0.0)
+    startup_timeout = top.number("startup_timeout", 30.0, exclusive_minimum=0.0)
+    grant_window = top.integer("grant_window", 256, minimum=1)
+    rec = top.table_of("recording", {})
+    recording = RecordingConfig(
+        enabled=rec.boolean("enabled", True),
+        ports=tuple(rec.raw("ports", ["*"])) if isinstance(rec.raw("ports", ["*"]), list)
+        else ("*",),
+        plot=rec.boolean("plot", True),
+    )
+    rec.done()
+    if not isinstance(dt, float) or dt <= 0:
+        dt = 1e-3
+    steps = 0
+    if duration is not None and steps_given is not None:
+        problems.add("steps", "give either duration (seconds) or steps, not both")
+    elif duration is not None:
+        steps = max(1, math.floor(duration / dt + 0.5))
+    elif steps_given is not None:
+        steps = steps_given
+    else:
+        problems.add("duration", "required key is missing (or give steps)")
+    if mode != "realtime" and top.has("max_lag"):
+        problems.add("max_lag", "only applies to mode = \"realtime\"")
+
+    participants: dict[str, ParticipantConfig] = {}
+    ptable = top.table_of("participants")
+    if not ptable.table:
+        problems.add("participants", "an experiment needs at least one participant")
+    for pname, ptab in ptable.table.items():
+        ptable.known.append(pname)
+        parsed = _parse_participant(pname, ptab, join("participants", pname), problems,
+                                    base_dir, dt, steps or 1, seed)
+        if parsed is not None:
+            participants[pname] = parsed
+
+    links: dict[str, LinkConfig] = {}
+    ltable = top.table_of("links", {})
+    fed: dict[tuple[str, str], str] = {}
+    notes: list[str] = []
+    for lname, ltab in ltable.table.items():
+        ltable.known.append(lname)
+        path = join("links", lname)
+        reader = TableReader(ltab, path, problems)
+        src = reader.custom("from", _split_endpoint)
+        dst = reader.custom("to", _split_endpoint)
+        delay_raw = reader.raw("delay", 0)
+        delay, note = _steps_value(delay_raw, join(path, "delay"), problems, dt, integer=True)
+        jitter = reader.custom("jitter", lambda v, p, pr: _parse_jitter(v, p, pr, dt), None)
+        drop = reader.number("drop", 0.0, minimum=0.0, maximum=1.0)
+        if isinstance(drop, float) and drop >= 1.0:
+            problems.add(join(path, "drop"), "a drop probability of 1 loses every message")
+        initial_raw = reader.raw("initial", None)
+        reader.done()
+        if src is None or dst is None:
+            continue
+        message_type = None
+        ok = True
+        for (pname, port), end, direction in ((src, "from", "outputs"), (dst, "to", "inputs")):
+            part = participants.get(pname)
+            if part is None:
+                if pname not in ptable.table:
+                    problems.add(join(path, end), f"unknown participant {pname!r}; participants: "
+                                 f"{', '.join(sorted(ptable.table)) or '(none)'}")
+                ok = False
+                continue
+            table = getattr(part.ports, direction)
+            if port not in table:
+                problems.add(join(path, end), f"{pname} has no {direction[:-1]} {port!r}; "
+                             f"{direction}: {', '.join(table) or '(none)'}")
+                ok = False
+        if not ok:
+            continue
+        out_type = participants[src[0]].ports.outputs[src[1]].message_type
+        in_type = participants[dst[0]].ports.inputs[dst[1]].message_type
+        if out_type is not in_type:
+            problems.add(path, f"type mismatch: {src[0]}.{src[1]} sends {out_type.__name__} but "
+                         f"{dst[0]}.{dst[1]} takes {in_type.__name__}")
+            continue
+        message_type = out_type
+        if dst in fed:
+            problems.add(join(path, "to"), f"{dst[0]}.{dst[1]} is already fed by link "
+                         f"{fed[dst]!r}; an input takes one link")
+            continue
+        fed[dst] = lname
+        initial = None
+        if initial_raw is not None:
+            initial = message_from_table(message_type, initial_raw, join(path, "initial"),
+                                         problems)
+        if delay is None:
+            continue
+        if note and "rounded" in note:
+            notes.append(f"links.{lname}.delay: {note}")
+        links[lname] = LinkConfig(
+            name=lname, src=src[0], src_port=src[1], dst=dst[0], dst_port=dst[1],
+            message_type=message_type, delay_steps=int(delay), delay_note=note, jitter=jitter,
+            drop=float(drop), initial=initial,
+        )
+
+    for pname, part in participants.items():
+        optional = part.ports.optional_inputs
+        for port in part.ports.inputs:
+            if (pname, port) not in fed and port not in optional:
+                problems.add(join("participants", pname),
+                             f"input {pname}.{port} is not fed by any link "
+                             "(add a [links.NAME] with to = \"" + f"{pname}.{port}\")")
+
+    top.done()
+    if not problems:
+        loop = _find_algebraic_loop(participants, links)
+        if loop:
+            chain = " -> ".join(f"{lk.src}.{lk.src_port}" for lk in loop)
+            chain += f" -> {loop[0].src}"
+            problems.add("links", f"algebraic loop: {chain} (every participant on it has direct "
+                         f"feedthrough and every link has delay 0); give one of the links "
+                         f"{', '.join(lk.name for lk in loop)} a delay of at least 1 step")
+    if problems:
+        raise ExperimentError(problems, source)
+    return Experiment(
+        name=name, description=description, dt=dt, steps=steps, seed=seed, mode=mode,
+        realtime_factor=realtime_factor, max_lag=max_lag, step_deadline=step_deadline,
+        startup_timeout=startup_timeout, grant_window=grant_window, recording=recording,
+        participants=participants, links=links, raw=raw, base_dir=base_dir, source=source,
+        notes=tuple(notes),
+    )
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``KEY=VALUE`` from --set: the value is read as TOML, or taken as a plain string."""
+    if "=" not in text:
+        raise ExperimentError([_problem("--set", f"expected KEY=VALUE, got {text!r}")], "--set")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ExperimentError([_problem("--set", f"bad key {key!r} in {text!r}")], "--set")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value
+    return key.split("."), parsed
+
+
+def _problem(path: str, message: str):
+    from services.runtime.params import Problem
+
+    return Problem(path, message)
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """A copy of ``raw`` with each --set KEY=VALUE applied (creating tables as needed)."""
+    out = copy.deepcopy(raw)
+    for text in overrides:
+        keys, value = parse_override(text)
+        node = out
+        for i, key in enumerate(keys[:-1]):
+            child = node.get(key)
+            if child is None:
+                child = node[key] = {}
+            if not isinstance(child, dict):
+                raise ExperimentError(
+                    [_problem(".".join(keys[: i + 1]), f"--set {text!r}: not a table")], "--set"
+                )
+            node = child
+        node[keys[-1]] = value
+    return out
+
+
+def load_experiment(
+    path: str | Path, overrides: Iterable[str] = (), seed: int | None = None
+) -> Experiment:
+    """Read, override and validate an experiment file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ExperimentError([_problem("", f"cannot read {path}: {err.strerror}")],
+                              str(path)) from None
+    return load_experiment_text(text, base_dir=path.resolve().parent, source=str(path),
+                                overrides=overrides, seed=seed)
+
+
+def load_experiment_text(
+    text: str, *, base_dir: Path, source: str, overrides: Iterable[str] = (),
+    seed: int | None = None,
+) -> Experiment:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ExperimentError([_problem("", f"not valid TOML: {err}")], source) from None
+    raw = apply_overrides(raw, overrides)
+    if seed is not None:
+        raw["seed"] = seed
+    return parse_experiment(raw, base_dir=base_dir, source=source)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, np.ndarray):
+        return _toml_value(value.tolist())
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) \
+            + " }"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def _toml_key(key: str) -> str:
+    return key if re.match(r"^[A-Za-z0-9_-]+$", key) else _toml_value(key)
+
+
+def to_toml(table: Mapping[str, Any], prefix: str = "") -> str:
+    """Serialise a table of TOML data (scalars, arrays, tables) back to TOML text."""
+    lines: list[str] = []
+    subtables: list[tuple[str, Mapping[str, Any]]] = []
+    for key, value in table.items():
+        if isinstance(value, Mapping):
+            subtables.append((key, value))
+        else:
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, value in subtables:
+        name = f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key)
+        body = to_toml(value, name)
+        out += ("\n\n" if out else "") + f"[{name}]" + ("\n" + body if body else "")
+    return out

@@ -1,0 +1,87 @@
+"""Metrics of a run from its recording: tracking error per controller, and the figure of it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchestrator.config import Experiment
+from orchestrator.recording import Channel
+
+
+def tracking_pairs(exp: Experiment) -> list[tuple[str, str, str]]:
+    """(controller, desired channel, actual channel) for each participant that publishes a
+    ``desired`` JointState and reads a ``state`` input: the actual is that input's producer."""
+    pairs = []
+    for name, part in exp.participants.items():
+        if "desired" not in part.ports.outputs or "state" not in part.ports.inputs:
+            continue
+        for link in exp.inputs_of(name):
+            if link.dst_port == "state":
+                pairs.append((name, f"{name}.desired", link.key))
+    return pairs
+
+
+def _aligned(desired: Channel, actual: Channel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    common, i_d, i_a = np.intersect1d(desired.k, actual.k, return_indices=True)
+    return common, i_d, i_a
+
+
+def tracking_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:
+    """Joint RMSE / max error (rad) and end-effector RMSE / max error (m), per controller."""
+    out: dict[str, Any] = {}
+    for controller, dname, aname in tracking_pairs(exp):
+        if dname not in channels or aname not in channels:
+            continue
+        desired, actual = channels[dname], channels[aname]
+        k, i_d, i_a = _aligned(desired, actual)
+        if len(k) == 0:
+            continue
+        err = desired["q"][i_d] - actual["q"][i_a]
+        ee = np.linalg.norm(desired["ee_pos"][i_d] - actual["ee_pos"][i_a], axis=1)
+        out[controller] = {
+            "compared_steps": int(len(k)),
+            "joint_rmse_rad": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+            "joint_max_abs_error_rad": np.max(np.abs(err), axis=0).tolist(),
+            "ee_rmse_m": float(np.sqrt(np.mean(ee**2))),
+            "ee_max_error_m": float(np.max(ee)),
+            "ee_final_error_m": float(ee[-1]),
+        }
+    return out
+
+
+def plot_tracking(exp: Experiment, channels: dict[str, Channel], path: Path) -> bool:
+    """Desired vs actual joint angles and end-effector path; False when there is nothing to plot."""
+    pairs = [p for p in tracking_pairs(exp) if p[1] in channels and p[2] in channels]
+    if not pairs:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    controller, dname, aname = pairs[0]
+    desired, actual = channels[dname], channels[aname]
+    n = desired["q"].shape[1]
+    fig, axes = plt.subplots(n + 1, 1, figsize=(8, 2.4 * (n + 1)), constrained_layout=True)
+    for j in range(n):
+        ax = axes[j]
+        ax.plot(actual.k * exp.dt, actual["q"][:, j], label=f"{aname} q{j + 1}")
+        ax.plot(desired.k * exp.dt, desired["q"][:, j], "--", label=f"desired q{j + 1}")
+        ax.set_ylabel("rad")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{exp.name}: {controller} tracking")
+    axes[n - 1].set_xlabel("time (s)")
+    ax = axes[n]
+    ee_a, ee_d = actual["ee_pos"], desired["ee_pos"]
+    ax.plot(ee_a[:, 0], ee_a[:, 2], label="actual end effector")
+    ax.plot(ee_d[:, 0], ee_d[:, 2], "--", label="desired")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True

@@ -1,0 +1,204 @@
+"""The "controller" participant kind: a control law, its model and its reference trajectory."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from services.controllers.dynamics import ArmDynamics
+from services.controllers.laws import LAWS
+from services.controllers.service import ControllerParticipant
+from services.controllers.trajectories import PLANES, JointSinusoid, SampledTrajectory, TaskCircle
+from services.plant_mujoco.kind import read_model, read_vector
+from services.registry import BuildContext, Kind, PortTable
+from services.runtime.params import TableReader, join
+
+TRAJECTORY_TYPES = ("sinusoid", "circle")
+# Points of the circle tested against the arm's reach in parse; the full IK check is in build.
+_REACH_SAMPLES = 360
+
+
+@dataclass(frozen=True, slots=True)
+class SinusoidParams:
+    offset: tuple[float, ...]
+    amplitude: tuple[float, ...]
+    frequency_hz: tuple[float, ...]
+    phase: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class CircleParams:
+    center: tuple[float, ...]
+    radius: float
+    period_s: float
+    start_angle_rad: float
+    plane: str
+    initial_guess: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerParams:
+    """Validated parameters of one controller participant."""
+
+    law: str
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    model_path: Path
+    mass_error: float
+    ee_site: str
+    trajectory: SinusoidParams | CircleParams | None
+
+
+def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
+    law = reader.string("law", "computed_torque", choices=LAWS)
+    law_class = LAWS.get(law)
+    path, mj_model = read_model(reader, "model", ctx)
+    mass_error = reader.number("mass_error", 0.0, exclusive_minimum=-1.0)
+    ee_site = reader.string("ee_site", "ee")
+    dynamics = None
+    if mj_model is not None:
+        try:
+            dynamics = ArmDynamics(path, 0.0, ee_site)
+        except ValueError as exc:  # the site is missing: say so where the site is named
+            reader.problems.add(join(reader.path, "ee_site"), str(exc))
+        except Exception as exc:  # pinocchio's parser errors are RuntimeErrors of many sorts
+            reader.problems.add(join(reader.path, "model"), f"pinocchio cannot load it: {exc}")
+    # The joint count comes from MuJoCo so that gains are still checked when only the site
+    # (or pinocchio) is the problem.
+    n = mj_model.nv if mj_model is not None else None
+    kp = read_vector(reader, "kp", law_class.default_kp if law_class else 0.0, n)
+    kd = read_vector(reader, "kd", law_class.default_kd if law_class else 0.0, n)
+    for key, gains in (("kp", kp), ("kd", kd)):
+        if any(g < 0.0 for g in gains):
+            reader.problems.add(join(reader.path, key), f"gains must be >= 0, got {list(gains)}")
+    trajectory = None
+    if not reader.has("trajectory"):
+        reader.table_of("trajectory")  # records "required key is missing"
+    else:
+        trajectory = _parse_trajectory(reader.table_of("trajectory"), n, dynamics)
+    return ControllerParams(
+        law=law,
+        kp=kp,
+        kd=kd,
+        model_path=path,
+        mass_error=mass_error,
+        ee_site=ee_site,
+        trajectory=trajectory,
+    )
+
+
+def _parse_trajectory(
+    table: TableReader, n: int | None, dynamics: ArmDynamics | None
+) -> SinusoidParams | CircleParams | None:
+    kind = table.string("type", choices=TRAJECTORY_TYPES)
+    result: SinusoidParams | CircleParams | None = None
+    if kind == "sinusoid":
+        # Amplitude and frequency are required: a default motion would be a guess at what the
+        # experiment wanted. raw() without a default records the missing key.
+        for key in ("amplitude", "frequency"):
+            if not table.has(key):
+                table.raw(key)
+        result = SinusoidParams(
+            offset=read_vector(table, "offset", 0.0, n),
+            amplitude=read_vector(table, "amplitude", 0.0, n),
+            frequency_hz=read_vector(table, "frequency", 0.0, n),
+            phase=read_vector(table, "phase", 0.0, n),
+        )
+    elif kind == "circle":
+        center = table.vector("center", length=3)
+        radius = table.number("radius", exclusive_minimum=0.0)
+        period = table.number("period", exclusive_minimum=0.0)
+        start_angle = table.number("start_angle", 0.0)
+        plane = table.string("plane", "xz", choices=PLANES)
+        initial_guess = read_vector(table, "initial_guess", 0.5, n)
+        result = CircleParams(
+            center=tuple(center) if isinstance(center, tuple) else (),
+            radius=radius if isinstance(radius, float) else 0.0,
+            period_s=period if isinstance(period, float) else 0.0,
+            start_angle_rad=start_angle,
+            plane=plane,
+            initial_guess=initial_guess,
+        )
+        _check_reach(table, result, dynamics)
+    table.done()
+    return result
+
+
+def _check_reach(table: TableReader, circle: CircleParams, dynamics: ArmDynamics | None) -> None:
+    """Report a circle that leaves the annulus the arm's links can reach (cheap, necessary)."""
+    reach = dynamics.reach() if dynamics is not None else None
+    if reach is None or len(circle.center) != 3 or circle.plane not in PLANES:
+        return
+    if not (circle.radius > 0.0 and all(map(math.isfinite, circle.center))):
+        return
+    base, inner, outer = reach
+    a, b = PLANES[circle.plane]
+    theta = circle.start_angle_rad + np.linspace(0.0, 2.0 * math.pi, _REACH_SAMPLES, endpoint=False)
+    points = np.tile(np.asarray(circle.center), (_REACH_SAMPLES, 1))
+    points[:, a] += circle.radius * np.cos(theta)
+    points[:, b] += circle.radius * np.sin(theta)
+    distance = np.linalg.norm(points - base, axis=1)
+    outside = np.flatnonzero((distance > outer) | (distance < inner))
+    if outside.size:
+        i = int(outside[0])
+        table.problems.add(
+            table.path,
+            f"the circle leaves the arm's reach: its point {np.round(points[i], 4).tolist()} m "
+            f"is {distance[i]:.4f} m from the base {base.tolist()}, but the site can only be "
+            f"{inner:.4f} to {outer:.4f} m away; move the center or shrink the radius",
+        )
+
+
+def ports(params: ControllerParams) -> PortTable:
+    return PortTable(
+        inputs=ControllerParticipant.inputs,
+        outputs=ControllerParticipant.outputs,
+        feedthrough=True,
+    )
+
+
+def build_trajectory(
+    params: SinusoidParams | CircleParams, ctx: BuildContext, dynamics: ArmDynamics
+) -> SampledTrajectory:
+    """The trajectory for the whole run; a circle is solved (and fully checked) here."""
+    if isinstance(params, SinusoidParams):
+        return JointSinusoid(
+            params.offset,
+            params.amplitude,
+            params.frequency_hz,
+            params.phase,
+            dt=ctx.dt,
+            steps=ctx.steps,
+            dynamics=dynamics,
+        )
+    return TaskCircle(
+        params.center,
+        params.radius,
+        params.period_s,
+        dt=ctx.dt,
+        steps=ctx.steps,
+        dynamics=dynamics,
+        initial_guess=params.initial_guess,
+        plane=params.plane,
+        start_angle_rad=params.start_angle_rad,
+    )
+
+
+def build(params: ControllerParams, ctx: BuildContext) -> ControllerParticipant:
+    if params.trajectory is None:
+        raise ValueError(f"{ctx.name}: no trajectory (parse reported this)")
+    dynamics = ArmDynamics(params.model_path, params.mass_error, params.ee_site)
+    law = LAWS[params.law](params.kp, params.kd, dynamics)
+    return ControllerParticipant(law, build_trajectory(params.trajectory, ctx, dynamics))
+
+
+KIND = Kind(
+    name="controller",
+    summary="joint-space control law (pd, computed_torque) tracking a sinusoid or a task circle",
+    parse=parse,
+    ports=ports,
+    build=build,
+)

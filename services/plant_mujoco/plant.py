@@ -1,0 +1,333 @@
+"""MuJoCo plant participant: refuses bad commands, clips torques, applies wrenches, integrates."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from messages import JointCommand, JointState, NamedVector, Wrench, array
+from services.runtime.participant import InputSample, Participant, PortSpec, ports
+
+log = logging.getLogger(__name__)
+
+BAD_COMMAND_POLICIES = ("zero", "hold_last")
+STATUS_NAMES = ("refused_commands", "saturated_commands")
+# MuJoCo resets the simulation (and only warns) when |ctrl|, |qpos|, |qvel| or |qacc| exceed
+# this; a limit at or above it would let MuJoCo, not the plant, decide what a command means.
+MUJOCO_MAX_VALUE = 1e10
+# One warning per this many refusals: a controller emitting NaN every step must not flood logs.
+_WARN_EVERY = 1000
+
+
+class PlantDiverged(RuntimeError):
+    """The simulated state became non-finite or huge; ``step`` is the step being advanced."""
+
+    def __init__(self, step: int, detail: str) -> None:
+        self.step = step
+        super().__init__(
+            f"MuJoCo plant diverged while advancing step {step} -> {step + 1}: {detail}"
+        )
+
+
+class MujocoPlant(Participant):
+    """A fixed-base MJCF arm with one torque motor per joint, stepped by the runtime.
+
+    ``output(k)`` publishes the state at step k: q, q̇, the joint torque the actuators applied
+    during the previous step (zeros at k = 0) and the world position of ``ee_site`` at the
+    current q. ``advance(k, inputs)`` checks the command of step k, applies it and the
+    optional wrench, and integrates dt (in ``substeps`` MuJoCo steps of dt/substeps).
+
+    A command is refused (counted, replaced by the safe input: zero torque, or the last
+    accepted torque with ``on_bad_command="hold_last"``) when it was rejected on the wire,
+    its mode is not "torque", its length is not nu, or any entry is non-finite. An accepted
+    command is clipped to ±torque_limit (counted as saturated). No command yet (nothing has
+    arrived) means zero torque and is not a refusal. A wrench (force and torque in world
+    axes) acts at the named site's current position on the site's body; one naming an
+    unknown site, non-finite or malformed is refused and counted.
+    """
+
+    feedthrough = False
+    inputs = ports(PortSpec("command", JointCommand), PortSpec("wrench", Wrench))
+    outputs = ports(PortSpec("state", JointState), PortSpec("status", NamedVector))
+
+    def __init__(
+        self,
+        model_path: Path | str,
+        dt: float,
+        torque_limit: Sequence[float],
+        initial_q: Sequence[float],
+        initial_dq: Sequence[float],
+        ee_site: str = "ee",
+        on_bad_command: str = "zero",
+        substeps: int = 1,
+    ) -> None:
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        if on_bad_command not in BAD_COMMAND_POLICIES:
+            raise ValueError(
+                f"on_bad_command must be one of {', '.join(BAD_COMMAND_POLICIES)}, "
+                f"got {on_bad_command!r}"
+            )
+        self.model_path = Path(model_path)
+        self.model = mujoco.MjModel.from_xml_path(str(self.model_path))
+        model = self.model
+        check_model(model)
+        if model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+            raise ValueError(
+                f"{self.model_path}: the RK4 integrator cannot be split into mj_step1/mj_step2;"
+                " use Euler or implicitfast"
+            )
+        n = model.nu
+        limits = _vector("torque_limit", torque_limit, n)
+        if not all(0.0 < v < MUJOCO_MAX_VALUE for v in limits):
+            raise ValueError(
+                f"torque_limit entries must be > 0 and < {MUJOCO_MAX_VALUE:g}, got {limits}"
+            )
+        q0 = _vector("initial_q", initial_q, model.nq)
+        dq0 = _vector("initial_dq", initial_dq, model.nv)
+        self._sites = {model.site(i).name: i for i in range(model.nsite)}
+        if ee_site not in self._sites:
+            raise ValueError(
+                f"no site {ee_site!r} in {self.model_path}; sites: "
+                f"{', '.join(self._sites) or '(none)'}"
+            )
+        model.opt.timestep = dt / substeps
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.ee_site = ee_site
+        self.on_bad_command = on_bad_command
+        self.torque_limit = tuple(limits)
+        self.data = mujoco.MjData(model)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = dq0
+
+        self._n = n
+        self._ee_id = self._sites[ee_site]
+        self._hold_last = on_bad_command == "hold_last"
+        self._shape = (n,)
+        self._last_accepted = [0.0] * n  # the hold_last safe input
+        self._zeros = [0.0] * n
+        self._tau = np.zeros(model.nv)  # joint torque applied by the actuators last step
+        self._force = np.zeros(3)
+        self._torque = np.zeros(3)
+        self._wrench_site = -1          # site id of the wrench applied this step, -1 = none
+        self._forward_done = False      # mj_step1 has run for the current state
+        # Live views of MuJoCo's warning counters: MuJoCo answers a bad qpos/qvel/qacc by
+        # resetting the data, so a counter moving is the only sign the run blew up.
+        self._warnings = [
+            self.data.warning[w]
+            for w in (
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQACC,
+            )
+        ]
+        self._warning_total = self._warning_count()
+        # Views into MjData, cached: every attribute access builds a new wrapper (~0.1 µs).
+        self._qpos = self.data.qpos
+        self._qvel = self.data.qvel
+        self._ee_pos = self.data.site_xpos[self._ee_id]
+        self.refused_commands = 0
+        self.saturated_commands = 0
+        self.refused_wrenches = 0
+        self.steps_advanced = 0
+        self._status: NamedVector | None = None
+        self._status_counts: tuple[int, int] = (-1, -1)
+
+    # -- outputs -------------------------------------------------------------------------
+
+    def output(self, k: int) -> dict[str, Any]:
+        """State and status of step k (kinematics computed here by mj_step1)."""
+        data = self.data
+        if not self._forward_done:
+            mujoco.mj_step1(self.model, data)
+            self._forward_done = True
+        state = JointState(
+            _frozen_copy(self._qpos),
+            _frozen_copy(self._qvel),
+            _frozen_copy(self._tau),
+            _frozen_copy(self._ee_pos),
+        )
+        counts = (self.refused_commands, self.saturated_commands)
+        if counts != self._status_counts:
+            # Rebuilt only when a counter moved: the common step publishes the cached object.
+            self._status = NamedVector(STATUS_NAMES, array(counts))
+            self._status_counts = counts
+        return {"state": state, "status": self._status}
+
+    # -- integration ---------------------------------------------------------------------
+
+    def advance(self, k: int, inputs: Mapping[str, InputSample]) -> None:
+        """Apply the command (and wrench) of step k and integrate to step k+1."""
+        model, data = self.model, self.data
+        if not self._forward_done:
+            mujoco.mj_step1(model, data)
+        self._forward_done = False
+        data.ctrl[:] = self._command(inputs.get("command"))
+        wrench_site = self._wrench(inputs.get("wrench"))
+        if wrench_site >= 0 or self._wrench_site >= 0:
+            data.qfrc_applied[:] = 0.0
+        self._wrench_site = wrench_site
+        if wrench_site >= 0:
+            self._apply_wrench()
+        mujoco.mj_step2(model, data)
+        for _ in range(self.substeps - 1):
+            if wrench_site >= 0:
+                # The site moved during the previous substep: the force's lever arm must too.
+                mujoco.mj_step1(model, data)
+                data.qfrc_applied[:] = 0.0
+                self._apply_wrench()
+                mujoco.mj_step2(model, data)
+            else:
+                mujoco.mj_step(model, data)
+        self._tau[:] = data.qfrc_actuator
+        self.steps_advanced += 1
+        self._check_diverged(k)
+
+    def _command(self, sample: InputSample | None) -> list[float]:
+        """The torque to apply for this sample, counting refusals and saturation."""
+        if sample is None:
+            return self._zeros
+        if sample.rejected is not None:
+            return self._refuse(f"rejected on the wire: {sample.rejected}")
+        command = sample.value
+        if command is None:
+            return self._zeros
+        mode = getattr(command, "mode", None)
+        if mode != "torque":
+            return self._refuse(f"mode {mode!r} is not 'torque'")
+        try:
+            u = np.asarray(command.u, dtype=np.float64)
+        except (TypeError, ValueError, AttributeError) as exc:
+            return self._refuse(f"u is not a vector of numbers ({exc})")
+        if u.shape != self._shape:
+            return self._refuse(f"u has shape {u.shape}, expected {self._shape}")
+        # Plain floats: for a handful of joints a Python loop beats numpy's per-call overhead.
+        values = u.tolist()
+        if not all(map(math.isfinite, values)):
+            return self._refuse(f"non-finite torque {values}")
+        limits = self.torque_limit
+        saturated = False
+        for i, value in enumerate(values):
+            limit = limits[i]
+            if value > limit:
+                values[i], saturated = limit, True
+            elif value < -limit:
+                values[i], saturated = -limit, True
+        if saturated:
+            self.saturated_commands += 1
+        self._last_accepted = values
+        return values
+
+    def _refuse(self, reason: str) -> list[float]:
+        self.refused_commands += 1
+        if self.refused_commands % _WARN_EVERY == 1:
+            log.warning(
+                "plant refused command #%d (%s); applying %s",
+                self.refused_commands,
+                reason,
+                "the last accepted torque" if self._hold_last else "zero torque",
+            )
+        return self._last_accepted if self._hold_last else self._zeros
+
+    def _wrench(self, sample: InputSample | None) -> int:
+        """Site id of a valid wrench (its force and torque loaded), or -1 for none/refused."""
+        if sample is None:
+            return -1
+        if sample.rejected is not None:
+            return self._refuse_wrench(f"rejected on the wire: {sample.rejected}")
+        wrench = sample.value
+        if wrench is None:
+            return -1
+        site = self._sites.get(getattr(wrench, "site", None), -1)
+        if site < 0:
+            return self._refuse_wrench(
+                f"unknown site {getattr(wrench, 'site', None)!r}; sites: {', '.join(self._sites)}"
+            )
+        try:
+            force = np.asarray(wrench.force, dtype=np.float64)
+            torque = np.asarray(wrench.torque, dtype=np.float64)
+        except (TypeError, ValueError, AttributeError) as exc:
+            return self._refuse_wrench(f"force/torque are not vectors of numbers ({exc})")
+        if force.shape != (3,) or torque.shape != (3,):
+            return self._refuse_wrench(f"force/torque shapes {force.shape}, {torque.shape}")
+        if not all(map(math.isfinite, force.tolist() + torque.tolist())):
+            return self._refuse_wrench("non-finite force or torque")
+        self._force[:] = force
+        self._torque[:] = torque
+        return site
+
+    def _refuse_wrench(self, reason: str) -> int:
+        self.refused_wrenches += 1
+        if self.refused_wrenches % _WARN_EVERY == 1:
+            log.warning("plant refused wrench #%d (%s)", self.refused_wrenches, reason)
+        return -1
+
+    def _apply_wrench(self) -> None:
+        site = self._wrench_site
+        mujoco.mj_applyFT(
+            self.model,
+            self.data,
+            self._force,
+            self._torque,
+            self.data.site_xpos[site],
+            int(self.model.site_bodyid[site]),
+            self.data.qfrc_applied,
+        )
+
+    def _warning_count(self) -> int:
+        bad_qpos, bad_qvel, bad_qacc = self._warnings
+        return bad_qpos.number + bad_qvel.number + bad_qacc.number
+
+    def _check_diverged(self, k: int) -> None:
+        warnings = self._warning_count()
+        if warnings != self._warning_total:
+            self._warning_total = warnings
+            raise PlantDiverged(
+                k, "MuJoCo found a NaN, Inf or huge value in qpos, qvel or qacc (and reset)"
+            )
+        state = self._qpos.tolist() + self._qvel.tolist()
+        # Comparisons with NaN are false, so this one pass also catches NaN and ±inf.
+        if not all(-MUJOCO_MAX_VALUE < v < MUJOCO_MAX_VALUE for v in state):
+            raise PlantDiverged(k, f"state is non-finite or huge: {state}")
+
+    def diagnostics(self) -> dict[str, float]:
+        return {
+            "refused_commands": float(self.refused_commands),
+            "saturated_commands": float(self.saturated_commands),
+            "refused_wrenches": float(self.refused_wrenches),
+            "steps_advanced": float(self.steps_advanced),
+        }
+
+
+def _frozen_copy(values: np.ndarray) -> np.ndarray:
+    """A read-only copy, like messages.array for a float64 vector but half the cost."""
+    out = values.copy()
+    out.setflags(write=False)
+    return out
+
+
+def check_model(model: mujoco.MjModel) -> None:
+    """Raise ValueError unless the model is a fixed-base arm with one motor per joint."""
+    if not (model.nq == model.nv == model.nu) or model.nu == 0:
+        raise ValueError(
+            "the MuJoCo plant needs one actuator per joint and no free or ball joints "
+            f"(nq = nv = nu); this model has nq={model.nq}, nv={model.nv}, nu={model.nu}"
+        )
+
+
+def _vector(name: str, values: Sequence[float], n: int) -> list[float]:
+    out = [float(v) for v in values]
+    if len(out) != n:
+        raise ValueError(f"{name} needs {n} values, got {len(out)}")
+    if not all(map(math.isfinite, out)):
+        raise ValueError(f"{name} must be finite, got {out}")
+    return out

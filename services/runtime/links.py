@@ -1,0 +1,118 @@
+"""Latency injection: each message's fate (delay, drop) and what a consumer sees at step k.
+
+A message produced at step j on a link with fixed delay d, jitter J_j >= 0 and drop
+probability p becomes visible at step a_j = j + d + J_j unless it is dropped. At step k the
+consumer sees the newest visible message (the largest j with a_j <= k), holds it while
+nothing newer is visible (zero-order hold), and sees the link's initial value before
+anything is visible. Fates are drawn from the experiment seed and the link's name only, in
+producer-step order, so every process (consumer, recorder, a test's reference loop)
+computes the same fates without asking anyone.
+"""
+
+from __future__ import annotations
+
+import heapq
+import zlib
+from collections.abc import Callable
+
+import numpy as np
+
+_BATCH = 4096
+
+
+def link_seed(seed: int, link_name: str) -> np.random.SeedSequence:
+    """The seed sequence of one link: experiment seed and a stable hash of the link's name."""
+    return np.random.SeedSequence([seed, zlib.crc32(link_name.encode("utf-8"))])
+
+
+def _sampler(jitter) -> Callable[[np.random.Generator, int], np.ndarray]:
+    """A batch sampler of jitter in (fractional) steps for a config.Jitter."""
+    if jitter.dist == "uniform":
+        low, high = jitter.param("low"), jitter.param("high")
+        return lambda rng, n: rng.uniform(low, high, n)
+    if jitter.dist == "normal":
+        mean, std = jitter.param("mean"), jitter.param("std")
+        return lambda rng, n: np.maximum(rng.normal(mean, std, n), 0.0)
+    if jitter.dist == "exponential":
+        mean = jitter.param("mean")
+        return lambda rng, n: rng.exponential(mean, n) if mean > 0 else np.zeros(n)
+    if jitter.dist == "empirical":
+        values = np.asarray(jitter.values, dtype=np.float64)
+        return lambda rng, n: values[rng.integers(0, len(values), n)]
+    raise ValueError(f"unknown jitter distribution {jitter.dist!r}")
+
+
+class LinkFates:
+    """The fate of every message on one link, in producer order (index i = step i*period)."""
+
+    def __init__(
+        self, seed: int, link_name: str, delay_steps: int, jitter, drop: float, period: int = 1
+    ) -> None:
+        self.delay = int(delay_steps)
+        self.period = int(period)
+        self.drop = float(drop)
+        self.has_jitter = jitter is not None
+        self.lossless = not self.has_jitter and self.drop == 0.0
+        drop_seq, jitter_seq = link_seed(seed, link_name).spawn(2)
+        self._drop_rng = np.random.Generator(np.random.PCG64(drop_seq))
+        self._jitter_rng = np.random.Generator(np.random.PCG64(jitter_seq))
+        self._sample = _sampler(jitter) if jitter is not None else None
+        self._base = 0
+        self._arrival = np.empty(0, dtype=np.int64)
+        self._dropped = np.empty(0, dtype=bool)
+
+    def _refill(self, index: int) -> None:
+        while index >= self._base + len(self._arrival):
+            self._base += len(self._arrival)
+            # Both streams are drawn in fixed batches whatever p or the jitter are, so changing
+            # the drop probability leaves the jitter sequence alone (common random numbers).
+            dropped = self._drop_rng.random(_BATCH) < self.drop
+            if self._sample is not None:
+                extra = np.floor(self._sample(self._jitter_rng, _BATCH) + 0.5).astype(np.int64)
+                np.maximum(extra, 0, out=extra)
+            else:
+                extra = np.zeros(_BATCH, dtype=np.int64)
+            steps = (np.arange(self._base, self._base + _BATCH, dtype=np.int64) * self.period)
+            self._arrival = steps + self.delay + extra
+            self._dropped = dropped
+
+    def fate(self, index: int) -> tuple[int, bool]:
+        """(arrival step, dropped) of the message with producer index ``index``."""
+        if index < self._base:
+            raise ValueError("fates are drawn forward only")
+        self._refill(index)
+        i = index - self._base
+        return int(self._arrival[i]), bool(self._dropped[i])
+
+
+class VisibleStep:
+    """Tracks, step by step, the newest producer step visible to a consumer (-1 = nothing)."""
+
+    def __init__(self, fates: LinkFates) -> None:
+        self.fates = fates
+        self.newest = -1
+        self._next_index = 0
+        self._pending: list[tuple[int, int]] = []
+
+    def at(self, k: int) -> int:
+        """Newest visible producer step at consumer step k; k must not decrease."""
+        fates = self.fates
+        horizon = k - fates.delay
+        if horizon < 0:
+            return self.newest
+        if fates.lossless:
+            # Without jitter or drop every message arrives exactly d steps later, in order.
+            self.newest = (horizon // fates.period) * fates.period
+            return self.newest
+        period = fates.period
+        pending = self._pending
+        while self._next_index * period <= horizon:
+            arrival, dropped = fates.fate(self._next_index)
+            if not dropped:
+                heapq.heappush(pending, (arrival, self._next_index * period))
+            self._next_index += 1
+        while pending and pending[0][0] <= k:
+            _, j = heapq.heappop(pending)
+            if j > self.newest:
+                self.newest = j
+        return self.newest

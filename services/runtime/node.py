@@ -1,0 +1,422 @@
+"""The participant runtime over Zenoh: join a run, handshake, step within grants, report.
+
+One process hosts one participant. Every inbound message (data on each input, control from
+the orchestrator, the orchestrator's liveliness) lands in one queue that the main thread
+drains, so the step loop blocks in exactly one place and an abort reaches it wherever it
+waits.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+import messages
+from services.registry import get_kind
+from services.runtime import bus, faults
+from services.runtime.inputs import InputPort, Rejected
+from services.runtime.params import ExperimentError
+
+log = logging.getLogger("cosim.node")
+
+_CONTROL = -1
+_ORCHESTRATOR_GONE = -2
+_REPORT_SECONDS = 0.25
+_PROBE_SECONDS = 0.02
+
+
+class RunAborted(Exception):
+    """The orchestrator aborted the run, or vanished."""
+
+
+class Node:
+    """Runs one participant of an experiment inside an open Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, exp, run_id: str, name: str) -> None:
+        self.session = session
+        self.exp = exp
+        self.run_id = run_id
+        self.name = name
+        self.keys = bus.Keys(run_id)
+        cfg = exp.participants[name]
+        self.cfg = cfg
+        self.period = cfg.period
+        self.fault = cfg.fault
+        self.moore = not cfg.ports.feedthrough
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.inputs = [InputPort(link, exp.seed, exp.participants[link.src].period)
+                       for link in exp.inputs_of(name)]
+        self.buffers: list[dict[int, Any]] = [{} for _ in self.inputs]
+        self.oldest = [0 for _ in self.inputs]
+        self.probed = [False for _ in self.inputs]
+        self.grant = 0
+        self.k = -1
+        self.last_done = -1
+        self.phase = "starting"
+        self.waiting_on = ""
+        self.records: list[tuple[str, int, bytes]] = []
+        # The status callback may flush records from a Zenoh thread while the main thread
+        # is stuck; the lock keeps every record in exactly one batch.
+        self.records_lock = threading.Lock()
+        self.counters = {"undecodable": 0, "foreign": 0, "late": 0}
+        self.compute_s = 0.0
+        self.compute_max_s = 0.0
+        self.wait_s = 0.0
+        self.executed = 0
+        self.participant = None
+        self._entities: list[Any] = []
+
+    # -- wiring -----------------------------------------------------------------------
+    def _declare(self) -> None:
+        s = self.session
+        put = self.queue.put
+        for index, port in enumerate(self.inputs):
+            key = self.keys.data(port.link.src, port.link.src_port)
+            self._entities.append(s.declare_subscriber(
+                key, lambda sample, i=index: put((i, sample.payload.to_bytes()))))
+        self._entities.append(s.declare_subscriber(
+            self.keys.down, lambda sample: put((_CONTROL, sample.payload.to_bytes()))))
+        self._entities.append(s.liveliness().declare_subscriber(
+            self.keys.alive(bus.ORCHESTRATOR),
+            lambda sample: put((_ORCHESTRATOR_GONE, b""))
+            if sample.kind == zenoh.SampleKind.DELETE else None))
+        linked = {link.src_port for link in self.exp.outputs_of(self.name)}
+        self.publishers = {port: bus.declare_reliable_publisher(s, self.keys.data(self.name, port))
+                           for port in linked}
+        self.up = bus.declare_reliable_publisher(s, self.keys.up(self.name))
+        self.channels = {port: f"{self.name}.{port}" for port in self.cfg.ports.outputs
+                         if self.exp.recording.records(f"{self.name}.{port}")}
+        self._entities.append(s.declare_queryable(self.keys.status(self.name), self._on_status))
+        self._entities.append(s.liveliness().declare_token(self.keys.alive(self.name)))
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        # Runs on a Zenoh thread: it answers even while the main thread is stuck in the law,
+        # which is how the orchestrator tells a hung participant from one that waits on it.
+        status = messages.Status(participant=self.name, step=self.k, last_done=self.last_done,
+                                 phase=self.phase, waiting_on=self.waiting_on)
+        query.reply(self.keys.status(self.name),
+                    messages.encode(status, run=self.run_id, src=self.name))
+        # Only a stalled run asks for status: hand over what is recorded so far, so the
+        # recording keeps every step this participant completed even if it never recovers.
+        self._report()
+
+    def _send_up(self, body: Any) -> None:
+        self.up.put(messages.encode(body, run=self.run_id, src=self.name))
+
+    # -- inbound ----------------------------------------------------------------------
+    def _handle(self, item: tuple[int, bytes]) -> None:
+        index, data = item
+        if index >= 0:
+            self._on_data(index, data)
+        elif index == _CONTROL:
+            try:
+                env = messages.decode(data)
+            except messages.DecodeError as err:
+                log.warning("%s: malformed control message rejected: %s", self.name, err)
+                self.counters["undecodable"] += 1
+                return
+            body = env.body
+            if isinstance(body, messages.Grant):
+                if body.until > self.grant:
+                    self.grant = body.until
+            elif isinstance(body, messages.Abort):
+                raise RunAborted(body.reason)
+        else:
+            raise RunAborted("the orchestrator vanished (its Zenoh session closed)")
+
+    def _on_data(self, index: int, data: bytes) -> None:
+        port = self.inputs[index]
+        try:
+            env = messages.decode(data)
+        except messages.DecodeError as err:
+            k = err.header.get("k") if err.header.get("run") == self.run_id else None
+            if isinstance(k, int) and k >= 0:
+                # Header intact: the consumer knows which step it spoilt, and the law gets
+                # a rejected sample instead of the content.
+                self._store(index, k, Rejected(str(err)))
+            else:
+                self.counters["undecodable"] += 1
+                if self.counters["undecodable"] <= 3:
+                    log.warning("%s: undecodable message on %s rejected: %s", self.name,
+                                port.link.name, err)
+            return
+        if env.run != self.run_id:
+            self.counters["foreign"] += 1
+            return
+        body = env.body
+        if type(body) is messages.Probe:
+            self.probed[index] = True
+            return
+        if type(body) is not port.link.message_type:
+            self._store(index, env.k, Rejected(
+                f"t: expected {port.link.message_type.__name__}, got {type(body).__name__}"))
+            return
+        self._store(index, env.k, body)
+
+    def _store(self, index: int, k: int, entry: Any) -> None:
+        if k < self.oldest[index]:
+            self.counters["late"] += 1
+            return
+        self.buffers[index][k] = entry
+
+    def _pump(self, timeout: float | None = None) -> bool:
+        try:
+            item = self.queue.get(timeout=timeout) if timeout is not None else self.queue.get()
+        except queue.Empty:
+            return False
+        self._handle(item)
+        return True
+
+    # -- phases -----------------------------------------------------------------------
+    def _handshake(self) -> None:
+        """Probe every linked output until the orchestrator's first grant says all can hear."""
+        probe = {port: messages.encode(messages.Probe(nonce=os.getpid()), run=self.run_id,
+                                       src=self.name, port=port) for port in self.publishers}
+        hello_sent = False
+        next_probe = 0.0
+        self.phase = "handshake"
+        while self.grant == 0:
+            now = time.monotonic()
+            if now >= next_probe:
+                for port, pub in self.publishers.items():
+                    pub.put(probe[port])
+                next_probe = now + _PROBE_SECONDS
+            if not hello_sent and all(self.probed):
+                self._send_up(self._hello(ready=True))
+                hello_sent = True
+            self._pump(timeout=_PROBE_SECONDS)
+
+    def _hello(self, ready: bool) -> messages.Hello:
+        return messages.Hello(participant=self.name, pid=os.getpid(), host=socket.gethostname(),
+                              ready=ready, versions={"schema": str(messages.SCHEMA_VERSION)})
+
+    def _gather(self, k: int) -> dict[str, Any]:
+        samples = {}
+        for index, port in enumerate(self.inputs):
+            j = port.visible.at(k)
+            entry = None
+            if j >= 0:
+                buffer = self.buffers[index]
+                if j not in buffer:
+                    self.phase = "waiting"
+                    self.waiting_on = f"{port.link.src}.{port.link.src_port}@{j}"
+                    t0 = time.perf_counter()
+                    while j not in buffer:
+                        self._pump()
+                    self.wait_s += time.perf_counter() - t0
+                    self.phase = "running"
+                    self.waiting_on = ""
+                entry = buffer[j]
+                oldest = self.oldest[index]
+                if j > oldest:
+                    step = port.producer_period
+                    while oldest < j:
+                        buffer.pop(oldest, None)
+                        oldest += step
+                    self.oldest[index] = oldest
+            samples[port.port] = port.sample(k, j, entry)
+        return samples
+
+    def _publish(self, k: int, outputs: dict[str, Any]) -> None:
+        fault = self.fault
+        for port, body in outputs.items():
+            if fault is not None:
+                body = faults.spoil_value(fault, k, port, body)
+            pub = self.publishers.get(port)
+            channel = self.channels.get(port)
+            if pub is None and channel is None:
+                continue
+            data = messages.encode(body, run=self.run_id, src=self.name, port=port, k=k)
+            if channel is not None:
+                with self.records_lock:
+                    self.records.append((channel, k, data))
+            if pub is not None:
+                if fault is not None:
+                    data = faults.spoil_bytes(fault, k, port, data)
+                pub.put(data)
+
+    def _report(self, final: bool = False) -> None:
+        stats: dict[str, float] = {}
+        if final:
+            stats = self.stats()
+        with self.records_lock:
+            records, self.records = self.records, []
+            done = messages.StepDone(participant=self.name, k=self.last_done, final=final,
+                                     records=tuple(records), stats=stats)
+        self._send_up(done)
+
+    def stats(self) -> dict[str, float]:
+        out = {
+            "steps_executed": float(self.executed),
+            "compute_total_s": self.compute_s,
+            "compute_mean_us": self.compute_s / self.executed * 1e6 if self.executed else 0.0,
+            "compute_max_us": self.compute_max_s * 1e6,
+            "wait_total_s": self.wait_s,
+        }
+        out.update({k: float(v) for k, v in self.counters.items()})
+        for port in self.inputs:
+            out.update(port.stats())
+        if self.participant is not None:
+            try:
+                out.update({k: float(v) for k, v in self.participant.diagnostics().items()})
+            except Exception as err:  # diagnostics must not lose the final report
+                log.warning("%s: diagnostics() failed: %s", self.name, err)
+        return out
+
+    def _steps(self) -> None:
+        exp = self.exp
+        participant = self.participant
+        clock = time.perf_counter
+        mode = exp.mode
+        report_every = 1 if mode in ("strict", "realtime") else max(1, exp.grant_window // 4)
+        next_report = report_every
+        last_report_time = time.monotonic()
+        for k in range(exp.steps):
+            self.k = k
+            if k >= self.grant:
+                self.phase = "granted-wait"
+                while k >= self.grant:
+                    self._pump()
+            self.phase = "running"
+            if k % self.period == 0:
+                faults.before_step(self.fault, self.name, k)
+                if self.moore:
+                    t0 = clock()
+                    out = participant.output(k)
+                    spent = clock() - t0
+                    self._publish(k, out)
+                    samples = self._gather(k)
+                    t0 = clock()
+                    participant.advance(k, samples)
+                    spent += clock() - t0
+                else:
+                    samples = self._gather(k)
+                    t0 = clock()
+                    out = participant.step(k, samples)
+                    spent = clock() - t0
+                    self._publish(k, out)
+                self.compute_s += spent
+                if spent > self.compute_max_s:
+                    self.compute_max_s = spent
+                self.executed += 1
+            self.last_done = k
+            if k + 1 >= next_report:
+                next_report = k + 1 + report_every
+                last_report_time = time.monotonic()
+                self._report()
+            elif k & 15 == 0 and time.monotonic() - last_report_time > _REPORT_SECONDS:
+                last_report_time = time.monotonic()
+                next_report = k + 1 + report_every
+                self._report()
+            # Drain what has arrived without blocking: grants and aborts are seen promptly.
+            while not self.queue.empty():
+                self._pump(timeout=0)
+        self.phase = "finished"
+
+    def run(self) -> int:
+        """Build, handshake, step; returns the process exit code."""
+        self.phase = "building"
+        try:
+            kind = get_kind(self.cfg.kind)
+            self.participant = kind.build(self.cfg.params, self.exp.context(self.name))
+            self._declare()
+            self._send_up(self._hello(ready=False))
+            self._handshake()
+            self._steps()
+            self._report(final=True)
+            return 0
+        except RunAborted as err:
+            log.error("%s: run aborted: %s", self.name, err)
+            self._flush_quietly()
+            return 3
+        except KeyboardInterrupt:
+            self._flush_quietly()
+            return 130
+        except Exception as err:
+            log.exception("%s failed at step %d", self.name, self.k)
+            try:
+                self._send_up(messages.Abort(
+                    reason=f"participant {self.name!r} failed at step {self.k}: "
+                    f"{type(err).__name__}: {err}", participant=self.name, step=self.k))
+            except Exception:
+                log.exception("could not report the failure")
+            self._flush_quietly()
+            return 1
+        finally:
+            if self.participant is not None:
+                try:
+                    self.participant.close()
+                except Exception:
+                    log.exception("closing %s failed", self.name)
+
+    def _flush_quietly(self) -> None:
+        try:
+            if hasattr(self, "up"):
+                self._report(final=True)
+        except Exception:
+            log.exception("%s: final report failed", self.name)
+
+
+def _lobby(session: zenoh.Session, run_id: str | None, name: str,
+           timeout: float) -> messages.Configure:
+    """Ask the orchestrator for the run to join; retried while the connection comes up."""
+    key = bus.Keys.lobby(run_id or "*", name)
+    deadline = time.monotonic() + timeout
+    last_error = "no orchestrator answered"
+    while time.monotonic() < deadline:
+        for reply in session.get(key, timeout=1.0):
+            if reply.ok is not None:
+                try:
+                    return messages.decode_as(reply.ok.payload.to_bytes(),
+                                              messages.Configure).body
+                except messages.DecodeError as err:
+                    last_error = f"malformed answer from the orchestrator: {err}"
+            else:
+                last_error = reply.err.payload.to_string()
+                raise RunAborted(f"the orchestrator refused {name!r}: {last_error}")
+        time.sleep(0.05)  # the peer link is still coming up; nothing to wait on but time
+    raise RunAborted(f"{last_error} within {timeout:g} s on {key}")
+
+
+def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/127.0.0.1:0",
+          run_id: str | None = None, timeout: float = 60.0) -> int:
+    """`cosim serve`: host one participant of an experiment; returns the exit code."""
+    from orchestrator.config import load_experiment, load_experiment_text
+
+    try:
+        local = load_experiment(experiment_path)
+    except ExperimentError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if name not in local.participants:
+        print(f"error: {experiment_path} has no participant {name!r}; participants: "
+              f"{', '.join(local.participants)}", file=sys.stderr)
+        return 2
+    session = bus.open_session([listen], [connect])
+    try:
+        try:
+            configure = _lobby(session, run_id, name, timeout)
+        except RunAborted as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        # The orchestrator's copy wins: it carries --set and --seed; paths resolve here.
+        try:
+            exp = load_experiment_text(configure.experiment_toml,
+                                       base_dir=experiment_path.resolve().parent,
+                                       source=f"{experiment_path} (from the orchestrator)")
+        except ExperimentError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        node = Node(session, exp, configure.run_id, name)
+        return node.run()
+    finally:
+        session.close()

@@ -1,0 +1,79 @@
+"""The participant contract: ports, feedthrough and the step methods, with no I/O at all."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+
+@dataclass(frozen=True, slots=True)
+class InputSample:
+    """What a participant sees on one input at step k.
+
+    ``value`` is the newest message visible on the link (zero-order hold), or the link's
+    initial value, or None when neither exists. ``source_step`` is the producer step the
+    value was produced at (-1 for the initial value or nothing), ``age`` is k - source_step
+    in steps (None when nothing has arrived yet), and ``rejected`` names the decode problem
+    when the newest visible message was malformed and therefore withheld from the law.
+    """
+
+    value: Any
+    source_step: int = -1
+    age: int | None = None
+    rejected: str | None = None
+
+    @property
+    def fresh(self) -> bool:
+        """True when the value was produced at this very step (age 0)."""
+        return self.age == 0
+
+
+@dataclass(frozen=True, slots=True)
+class PortSpec:
+    """A named port and the message class that travels on it."""
+
+    name: str
+    message_type: type
+
+
+class Participant:
+    """Base class of every participant: a pure object the runtime steps.
+
+    A feedthrough participant (a controller) implements ``step``: its outputs at step k
+    depend on its inputs at step k. A participant without feedthrough (a plant, a Moore
+    machine) implements ``output`` (outputs of step k from the state alone) and
+    ``advance`` (integrate from step k to k+1 with the inputs of step k); the runtime
+    publishes the outputs before it waits for the inputs, which is what lets a zero-delay
+    loop plant -> controller -> plant run without an algebraic loop.
+    """
+
+    feedthrough: ClassVar[bool] = True
+    inputs: Mapping[str, PortSpec] = {}
+    outputs: Mapping[str, PortSpec] = {}
+
+    def step(self, k: int, inputs: Mapping[str, InputSample]) -> dict[str, Any]:
+        """Feedthrough participants: compute the outputs of step k from the inputs of step k."""
+        raise TypeError(f"{type(self).__name__} is feedthrough but does not implement step()")
+
+    def output(self, k: int) -> dict[str, Any]:
+        """Moore participants: the outputs of step k, from the state at step k."""
+        raise TypeError(f"{type(self).__name__} has no feedthrough but does not implement output()")
+
+    def advance(self, k: int, inputs: Mapping[str, InputSample]) -> None:
+        """Moore participants: integrate from step k to step k+1 with the inputs of step k."""
+        raise TypeError(
+            f"{type(self).__name__} has no feedthrough but does not implement advance()"
+        )
+
+    def diagnostics(self) -> dict[str, float]:
+        """Counters and figures the participant wants in the run summary (refusals, ...)."""
+        return {}
+
+    def close(self) -> None:
+        """Release resources (files, native handles); called once when the run ends."""
+
+
+def ports(*specs: PortSpec) -> dict[str, PortSpec]:
+    """Build a port table from PortSpecs, keyed by name."""
+    return {spec.name: spec for spec in specs}

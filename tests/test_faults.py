@@ -1,0 +1,240 @@
+"""Failures end a run within a second, name the culprit, keep the recording, leave no process."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from conftest import arm_experiment, pid_alive
+
+from orchestrator.recording import load_recording
+
+
+class LineWatcher:
+    """Reads a child's stderr on a thread, timestamping each line, and lets a test wait on one."""
+
+    def __init__(self, stream) -> None:
+        self.lines: list[tuple[float, str]] = []
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            with self._cond:
+                self.lines.append((time.time(), line.rstrip("\n")))
+                self._cond.notify_all()
+        with self._cond:
+            self.lines.append((time.time(), "<eof>"))
+            self._cond.notify_all()
+
+    def wait_for(self, pattern: str, timeout: float = 60.0) -> tuple[float, re.Match]:
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for stamp, line in self.lines[seen:]:
+                    match = regex.search(line)
+                    if match:
+                        return stamp, match
+                    if line == "<eof>":
+                        raise AssertionError(f"{pattern!r} never printed:\n" + self.text())
+                seen = len(self.lines)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"{pattern!r} not printed in {timeout} s:\n"
+                                         + self.text())
+                self._cond.wait(left)
+
+    def text(self) -> str:
+        return "\n".join(line for _, line in self.lines[-60:])
+
+
+def pids_of(watcher: LineWatcher) -> dict[str, int]:
+    out = {}
+    for name in ("plant", "controller"):
+        _, match = watcher.wait_for(rf"started {name} \(pid (\d+)\)")
+        out[name] = int(match.group(1))
+    return out
+
+
+def finished(proc, timeout: float = 60.0) -> int:
+    return proc.wait(timeout=timeout)
+
+
+def test_killed_participant_aborts_the_run_within_a_second(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=400_000)
+    out = tmp_path / "run"
+    proc = cli.start("run", str(path), "--out", str(out))
+    watcher = LineWatcher(proc.stderr)
+    pids = pids_of(watcher)
+    watcher.wait_for(r"^step \d+/400000")  # progress: the run is stepping
+    killed_at = time.time()
+    os.kill(pids["controller"], signal.SIGKILL)
+    aborted_at, _ = watcher.wait_for(r"run aborted: .*controller")
+    assert finished(proc) == 1
+    assert aborted_at - killed_at < 1.0, watcher.text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "aborted"
+    assert summary["failed_participant"] == "controller"
+    assert "SIGKILL" in summary["reason"]
+    last = summary["last_completed_step"]
+    assert last > 0 and f"step {summary['participants']['controller']['last_completed_step']}" \
+        in summary["reason"]
+    recording = load_recording(out)
+    assert recording["plant.state"].k.max() >= last
+    assert np.all(np.diff(recording["plant.state"].k) == 1)
+    for pid in pids.values():
+        assert not pid_alive(pid)
+
+
+def test_participant_that_stops_stepping_is_named_after_the_deadline(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=5000, deadline=0.5,
+                          controller_extra='fault = { kind = "hang", at_step = 700 }')
+    out = tmp_path / "run"
+    proc = cli.start("run", str(path), "--out", str(out), "-q")
+    watcher = LineWatcher(proc.stderr)
+    pids = pids_of(watcher)
+    assert finished(proc) == 1, watcher.text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed_participant"] == "controller", summary["reason"]
+    assert "stopped stepping" in summary["reason"] and "step 700" in summary["reason"]
+    assert summary["last_completed_step"] == 699
+    log = (out / "logs" / "controller.log").read_text()
+    hung_at = float(re.search(r"wall time ([0-9.]+)", log).group(1))
+    # detection is the deadline plus at most a second of the orchestrator's own work
+    assert summary["aborted_at"] - hung_at < 0.5 + 1.0
+    recording = load_recording(out)
+    assert recording["controller.command"].k.max() == 699
+    for pid in pids.values():
+        assert not pid_alive(pid)
+
+
+def test_crash_in_participant_code_is_reported_with_its_error(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=2000,
+                          controller_extra='fault = { kind = "crash", at_step = 321 }')
+    out = tmp_path / "run"
+    result = cli.run("run", str(path), "--out", str(out), "-q")
+    assert result.returncode == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed_participant"] == "controller"
+    assert "InjectedCrash" in summary["reason"] and "step 321" in summary["reason"]
+    assert summary["last_completed_step"] == 320
+    assert "run aborted" in result.stderr
+
+
+def test_hard_exit_is_reported_with_exit_code(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=2000,
+                          plant_extra='fault = { kind = "exit", at_step = 100 }')
+    out = tmp_path / "run"
+    result = cli.run("run", str(path), "--out", str(out), "-q")
+    assert result.returncode == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed_participant"] == "plant"
+    assert "exited with code 17" in summary["reason"]
+
+
+def test_ctrl_c_ends_the_run_cleanly(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=400_000)
+    out = tmp_path / "run"
+    proc = cli.start("run", str(path), "--out", str(out))
+    watcher = LineWatcher(proc.stderr)
+    pids = pids_of(watcher)
+    watcher.wait_for(r"^step \d+/400000")
+    os.kill(proc.pid, signal.SIGINT)
+    assert finished(proc) == 130, watcher.text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert load_recording(out)["plant.state"].k.max() >= summary["last_completed_step"]
+    for pid in pids.values():
+        assert not pid_alive(pid)
+
+
+def test_non_finite_and_corrupt_commands_are_refused_and_counted(tmp_path, cli):
+    path = arm_experiment(
+        tmp_path, steps=300,
+        controller_extra='fault = { kind = "nan", at_step = 50, port = "command" }')
+    out = tmp_path / "nan"
+    result = cli.run("run", str(path), "--out", str(out), "-q")
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["participants"]["plant"]["refused_commands"] == 1
+    status = load_recording(out)["plant.status"]
+    assert status["values"][-1][0] == 1
+
+    path = arm_experiment(
+        tmp_path, name="corrupt", steps=300,
+        controller_extra='fault = { kind = "corrupt", at_step = 60, port = "command" }')
+    out = tmp_path / "corrupt"
+    result = cli.run("run", str(path), "--out", str(out), "-q")
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["participants"]["plant"]["refused_commands"] == 1
+    assert summary["participants"]["plant"]["input.command.rejected"] == 1
+
+
+def test_bad_experiment_file_is_a_clear_error_before_anything_starts(tmp_path, cli):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('dt = "fast"\n[participants.plant]\nkind = "mujoco"\nmodel = "nope.xml"\n')
+    result = cli.run("run", str(bad))
+    assert result.returncode == 2
+    assert "dt: expected a number" in result.stderr
+    assert "participants.plant.model" in result.stderr
+    assert "duration" in result.stderr
+
+
+def test_participant_that_never_shows_up_is_named(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=200, startup=3.0)
+    out = tmp_path / "run"
+    orch = cli.start("run", str(path), "--external", "--out", str(out), "-q")
+    watcher = LineWatcher(orch.stderr)
+    _, match = watcher.wait_for(r"listening on (tcp/[0-9.]+:\d+)")
+    plant = cli.start("serve", "plant", "--experiment", str(path), "--connect", match.group(1))
+    assert finished(orch) == 1, watcher.text()
+    summary = json.loads((out / "summary.json").read_text())
+    assert "controller" in summary["reason"] and "never announced" in summary["reason"]
+    plant.wait(timeout=20)
+    assert not pid_alive(plant.pid)
+
+
+def test_external_participants_run_exactly_as_launched_ones(tmp_path, cli):
+    from orchestrator.config import load_experiment
+    from orchestrator.run import execute
+
+    path = arm_experiment(tmp_path, steps=300, command_extra="delay = 2")
+    out = tmp_path / "ext"
+    orch = cli.start("run", str(path), "--external", "--out", str(out), "-q",
+                     "--set", "seed=9")
+    watcher = LineWatcher(orch.stderr)
+    _, match = watcher.wait_for(r"listening on (tcp/[0-9.]+:\d+)")
+    served = [cli.start("serve", name, "--experiment", str(path), "--connect", match.group(1))
+              for name in ("controller", "plant")]
+    assert finished(orch) == 0, watcher.text()
+    for proc in served:
+        assert proc.wait(timeout=20) == 0
+    code, folder, _ = execute(load_experiment(path, seed=9), tmp_path / "local",
+                              in_process=True, quiet=True)
+    assert code == 0
+    a, b = load_recording(out), load_recording(folder.path)
+    assert a["plant.state"]["q"].tobytes() == b["plant.state"]["q"].tobytes()
+
+
+def test_run_folder_has_everything_a_user_needs(tmp_path, cli):
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "qs"
+    result = cli.run("run", str(root / "experiments" / "quickstart.toml"), "--out", str(out),
+                     "--set", "duration=0.5", "-q")
+    assert result.returncode == 0, result.stderr[-3000:]
+    for name in ("experiment.resolved.toml", "recording.mcap", "summary.json", "tracking.png"):
+        assert (out / name).exists(), name
+    resolved = (out / "experiment.resolved.toml").read_text()
+    assert "git_commit" in resolved and "mujoco" in resolved
+    inspect = cli.run("inspect", str(out))
+    assert inspect.returncode == 0 and "end-effector RMSE" in inspect.stdout

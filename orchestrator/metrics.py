@@ -65,7 +65,7 @@ def plot_tracking(exp: Experiment, channels: dict[str, Channel], path: Path) -> 
     controller, dname, aname = pairs[0]
     desired, actual = channels[dname], channels[aname]
     n = desired["q"].shape[1]
-    fig, axes = plt.subplots(n + 1, 1, figsize=(8, 2.4 * (n + 1)), constrained_layout=True)
+    fig, axes = plt.subplots(n + 2, 1, figsize=(8, 2.4 * (n + 2)), constrained_layout=True)
     for j in range(n):
         ax = axes[j]
         ax.plot(actual.k * exp.dt, actual["q"][:, j], label=f"{aname} q{j + 1}")
@@ -82,6 +82,11 @@ def plot_tracking(exp: Experiment, channels: dict[str, Channel], path: Path) -> 
     ax.set_ylabel("z (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="upper right", fontsize=8)
+    k, i_d, i_a = _aligned(desired, actual)
+    ax = axes[n + 1]
+    ax.plot(k * exp.dt, 1000 * np.linalg.norm(ee_d[i_d] - ee_a[i_a], axis=1))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("end-effector error (mm)")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True

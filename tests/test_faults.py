@@ -238,3 +238,57 @@ def test_run_folder_has_everything_a_user_needs(tmp_path, cli):
     assert "git_commit" in resolved and "mujoco" in resolved
     inspect = cli.run("inspect", str(out))
     assert inspect.returncode == 0 and "end-effector RMSE" in inspect.stdout
+
+
+def test_participants_leave_when_the_orchestrator_is_killed(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=400_000)
+    proc = cli.start("run", str(path), "--out", str(tmp_path / "run"))
+    watcher = LineWatcher(proc.stderr)
+    pids = pids_of(watcher)
+    watcher.wait_for(r"^step \d+/400000")
+    os.killpg(proc.pid, signal.SIGKILL)  # the orchestrator only: participants have own sessions
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while any(pid_alive(pid) for pid in pids.values()) and time.monotonic() < deadline:
+        time.sleep(0.02)  # orphans are not our children: nothing to wait on but their pids
+    alive = [name for name, pid in pids.items() if pid_alive(pid)]
+    for pid in pids.values():
+        if pid_alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    assert not alive, f"still running after the orchestrator died: {alive}"
+
+
+def test_realtime_run_that_falls_behind_fails_when_told_to(tmp_path, cli):
+    # 1000x real time with 1 ms steps asks for a million steps per second: it must fall behind
+    path = arm_experiment(tmp_path, steps=20_000, mode="realtime")
+    out = tmp_path / "rt"
+    result = cli.run("run", str(path), "--out", str(out), "-q", "--set", "realtime_factor=1000",
+                     "--set", "max_lag=0.02")
+    assert result.returncode == 1, result.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert "fell behind real time" in summary["reason"]
+    assert summary["realtime"]["overruns"] > 0
+
+
+def test_in_process_hang_is_caught_by_the_watchdog(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=5000, deadline=0.5,
+                          controller_extra='fault = { kind = "hang", at_step = 300 }')
+    out = tmp_path / "run"
+    result = cli.run("run", str(path), "--in-process", "--out", str(out), "-q")
+    assert result.returncode == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed_participant"] == "controller"
+    assert summary["last_completed_step"] == 299
+    assert load_recording(out)["plant.state"].k.max() == 299
+
+
+def test_in_process_crash_keeps_the_recording(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=2000,
+                          plant_extra='fault = { kind = "crash", at_step = 250 }')
+    out = tmp_path / "run"
+    result = cli.run("run", str(path), "--in-process", "--out", str(out), "-q")
+    assert result.returncode == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed_participant"] == "plant" and "InjectedCrash" in summary["reason"]
+    assert summary["last_completed_step"] == 249
+    assert load_recording(out)["controller.command"].k.max() == 249

@@ -81,4 +81,6 @@ BLOCK = zenoh.CongestionControl.BLOCK
 def declare_reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     # Lock-step waits for every message it needs: a dropped one would stall the run, so
     # publishers block on congestion instead of dropping.
-    return session.declare_publisher(key, congestion_control=BLOCK, reliability=RELIABLE)
+    # express: sent at once instead of waiting to fill a batch; lock-step is latency-bound.
+    return session.declare_publisher(key, congestion_control=BLOCK, reliability=RELIABLE,
+                                     express=True)

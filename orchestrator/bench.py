@@ -84,30 +84,47 @@ def joint_state_payload() -> bytes:
                            port="state", k=123456)
 
 
-def bench_lockstep(steps: int = 5000, quick: bool = False) -> dict[str, Any]:
-    """Steps per second of each configuration and the ratios between them."""
+def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> dict[str, Any]:
+    """Steps per second of each configuration and the ratios between them.
+
+    Each configuration runs ``rounds`` times, interleaved with the others so a burst of load
+    from a neighbour hits all of them alike; the best round of each is reported (the least
+    disturbed measurement of what the code can do), and every round is in ``rounds``.
+    """
     if quick:
-        steps = min(steps, 1500)
-    result: dict[str, Any] = {"steps": steps}
+        steps, rounds = min(steps, 1500), 1
+    payload = joint_state_payload()
+    samples: dict[str, list[float]] = {}
+    helics_missing = False
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         base = Path(tmp)
         in_process_steps = max(steps * 10, 20000)
-        result["in_process"] = _run(_experiment(in_process_steps, base=base), base / "inproc",
-                                    in_process=True)
-        result["distributed"] = _run(_experiment(steps, base=base), base / "dist",
-                                     in_process=False)
-        result["distributed_delay1"] = _run(_experiment(steps, delay=1, base=base),
-                                            base / "dist-d1", in_process=False)
-        result["strict"] = _run(_experiment(steps, mode="strict", base=base), base / "strict",
-                                in_process=False)
-    payload = joint_state_payload()
-    result["payload_bytes"] = len(payload)
-    result["zenoh_roundtrip"] = baselines.zenoh_roundtrip(steps, payload)
-    try:
-        result["helics"] = baselines.helics_exchange(steps, payload)
-    except ImportError as err:
-        log.warning("HELICS not installed (pip install 'cosim[bench]'): %s", err)
-        result["helics"] = None
+        configs = {
+            "in_process": (lambda: _run(_experiment(in_process_steps, base=base),
+                                        base / "inproc", in_process=True)),
+            "distributed": (lambda: _run(_experiment(steps, base=base), base / "dist",
+                                         in_process=False)),
+            "distributed_delay1": (lambda: _run(_experiment(steps, delay=1, base=base),
+                                                base / "dist-d1", in_process=False)),
+            "strict": (lambda: _run(_experiment(steps, mode="strict", base=base),
+                                    base / "strict", in_process=False)),
+            "zenoh_roundtrip": lambda: baselines.zenoh_roundtrip(steps, payload),
+            "helics": lambda: baselines.helics_exchange(steps, payload),
+        }
+        for _ in range(rounds):
+            for name, measure in configs.items():
+                if name == "helics" and helics_missing:
+                    continue
+                try:
+                    samples.setdefault(name, []).append(measure())
+                except ImportError as err:
+                    log.warning("HELICS not installed (pip install 'cosim[bench]'): %s", err)
+                    helics_missing = True
+    result: dict[str, Any] = {"steps": steps, "payload_bytes": len(payload)}
+    for name in configs:
+        values = samples.get(name)
+        result[name] = max(values) if values else None
+    result["rounds"] = samples
     ratios = {
         "distributed_over_zenoh_roundtrip": result["distributed"] / result["zenoh_roundtrip"],
         "delay1_over_delay0": result["distributed_delay1"] / result["distributed"],

@@ -91,6 +91,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from orchestrator.bench import bench_lockstep
 
+    # The runs' own start/stop chatter would bury the table.
+    logging.getLogger("cosim").setLevel(logging.WARNING)
     result = bench_lockstep(steps=args.steps, quick=args.quick)
     if args.json:
         print(json.dumps(result, indent=2))

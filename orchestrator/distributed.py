@@ -261,10 +261,13 @@ class Orchestrator:
         return name, "no progress"
 
     # -- the run ----------------------------------------------------------------------
-    def _send(self, publisher: zenoh.Publisher, body: Any) -> None:
-        publisher.put(messages.encode(body, run=self.run_id, src=bus.ORCHESTRATOR))
+    def _send(self, down: list[zenoh.Publisher], body: Any) -> None:
+        """One message to every participant's inbox."""
+        data = messages.encode(body, run=self.run_id, src=bus.ORCHESTRATOR)
+        for publisher in down:
+            publisher.put(data)
 
-    def _wait_ready(self, down: zenoh.Publisher) -> bool:
+    def _wait_ready(self, down: list[zenoh.Publisher]) -> bool:
         deadline = time.monotonic() + self.exp.startup_timeout
         if self.external:
             hint = " ".join(
@@ -333,7 +336,7 @@ class Orchestrator:
                                    f"(max_lag {exp.max_lag * 1000:g} ms)")
                 return
 
-    def _step_loop(self, session: zenoh.Session, down: zenoh.Publisher) -> None:
+    def _step_loop(self, session: zenoh.Session, down: list[zenoh.Publisher]) -> None:
         exp = self.exp
         t0 = time.monotonic()
         self.outcome.stepping_started_at = time.time()
@@ -383,7 +386,7 @@ class Orchestrator:
                     participant=name)
                 return
 
-    def _abort_participants(self, down: zenoh.Publisher) -> None:
+    def _abort_participants(self, down: list[zenoh.Publisher]) -> None:
         """Tell everyone, then give the live ones a moment to flush their recordings."""
         body = messages.Abort(reason=self.outcome.reason,
                               participant=self.outcome.failed_participant,
@@ -417,7 +420,8 @@ class Orchestrator:
                                         s.kind == zenoh.SampleKind.DELETE)))))
             entities.append(session.declare_queryable(f"cosim/lobby/{self.run_id}/*",
                                                       self._on_lobby))
-            down = bus.declare_reliable_publisher(session, self.keys.down)
+            down = [bus.declare_reliable_publisher(session, self.keys.control(name))
+                    for name in self.peers]
             entities.append(session.liveliness().declare_token(
                 self.keys.alive(bus.ORCHESTRATOR)))
             if not self.external:

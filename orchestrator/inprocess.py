@@ -74,10 +74,10 @@ class _Node:
 class InProcessRun:
     """Runs an experiment to the end (or to the first failure) in the calling process."""
 
-    def __init__(self, exp: Experiment, record: Callable[[str, int, Any], None],
+    def __init__(self, exp: Experiment, records: list[Record],
                  progress: Callable[[int], None] | None = None) -> None:
         self.exp = exp
-        self.record = record
+        self.records = records
         self.progress = progress
         self.outcome = RunOutcome()
         self.nodes = {name: _Node(exp, name) for name in exp.participants}
@@ -91,18 +91,26 @@ class InProcessRun:
             self.routes.setdefault((link.src, link.src_port), []).append(
                 self.mailboxes[link.name])
         self._oldest = {name: 0 for name in exp.links}
+        # Per node and output port: (recorded channel or None, mailboxes it feeds), resolved
+        # once so the step loop does no lookups by name.
+        for node in self.nodes.values():
+            node.out_routes = {
+                port: (node.channels.get(port), self.routes.get((node.name, port), []))
+                for port in exp.participants[node.name].ports.outputs
+            }
         self.current: tuple[str, int] = ("", -1)
         self.last_completed = -1
 
     def _deliver(self, node: _Node, k: int, outputs: dict[str, Any]) -> None:
         fault = node.fault
+        routes = node.out_routes
+        append = self.records.append
         for port, body in outputs.items():
             if fault is not None:
                 body = faults.spoil_value(fault, k, port, body)
-            channel = node.channels.get(port)
+            channel, boxes = routes[port]
             if channel is not None:
-                self.record(channel, k, body)
-            boxes = self.routes.get((node.name, port))
+                append((channel, k, body))
             if not boxes:
                 continue
             entry: Any = body
@@ -148,7 +156,8 @@ class InProcessRun:
                 for node in self.moore:
                     if k % node.period == 0:
                         self.current = (node.name, k)
-                        faults.before_step(node.fault, node.name, k)
+                        if node.fault is not None:
+                            faults.before_step(node.fault, node.name, k)
                         t0 = clock()
                         outputs = node.participant.output(k)
                         node.timing.compute_s += clock() - t0
@@ -156,7 +165,8 @@ class InProcessRun:
                 for node in self.feed:
                     if k % node.period == 0:
                         self.current = (node.name, k)
-                        faults.before_step(node.fault, node.name, k)
+                        if node.fault is not None:
+                            faults.before_step(node.fault, node.name, k)
                         samples = self._samples(node, k)
                         t0 = clock()
                         outputs = node.participant.step(k, samples)

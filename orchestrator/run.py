@@ -223,7 +223,7 @@ def execute(exp: Experiment, out_dir: Path | None, *, in_process: bool = False,
 def _in_process(exp: Experiment, recorder: RecordingWriter, progress: Progress,
                 folder: RunFolder, run_id: str) -> RunOutcome:
     records: list[tuple[str, int, Any]] = []
-    run = inprocess.InProcessRun(exp, lambda c, k, b: records.append((c, k, b)), progress)
+    run = inprocess.InProcessRun(exp, records, progress)
 
     def on_hang(run_: inprocess.InProcessRun, name: str, k: int, deadline: float) -> None:
         # The main thread is stuck inside a participant: save everything up to the last

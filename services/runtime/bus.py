@@ -52,13 +52,19 @@ class Keys:
         self.run_id = check_key_chunk(run_id, "run id")
         base = f"cosim/{run_id}"
         self.base = base
-        self.down = f"{base}/ctl/down"
         self.up_all = f"{base}/ctl/up/*"
         self.alive_all = f"{base}/alive/*"
         self.status_all = f"{base}/status/*"
 
-    def data(self, participant: str, port: str) -> str:
-        return f"{self.base}/data/{participant}/{port}"
+    def inbox(self, consumer: str) -> str:
+        """Everything addressed to one participant: its inputs' data and its control."""
+        return f"{self.base}/to/{consumer}/**"
+
+    def data(self, consumer: str, producer: str, port: str) -> str:
+        return f"{self.base}/to/{consumer}/data/{producer}/{port}"
+
+    def control(self, consumer: str) -> str:
+        return f"{self.base}/to/{consumer}/ctl"
 
     def up(self, participant: str) -> str:
         return f"{self.base}/ctl/up/{participant}"
@@ -81,6 +87,5 @@ BLOCK = zenoh.CongestionControl.BLOCK
 def declare_reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     # Lock-step waits for every message it needs: a dropped one would stall the run, so
     # publishers block on congestion instead of dropping.
-    # express: sent at once instead of waiting to fill a batch; lock-step is latency-bound.
-    return session.declare_publisher(key, congestion_control=BLOCK, reliability=RELIABLE,
-                                     express=True)
+    # (express=True, sending without batching, measured slower here: 1,900 vs 2,750 steps/s.)
+    return session.declare_publisher(key, congestion_control=BLOCK, reliability=RELIABLE)

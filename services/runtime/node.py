@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import os
-import queue
 import socket
 import sys
 import threading
@@ -28,8 +27,7 @@ from services.runtime.params import ExperimentError
 
 log = logging.getLogger("cosim.node")
 
-_CONTROL = -1
-_ORCHESTRATOR_GONE = -2
+_INBOX_CAPACITY = 16384
 _REPORT_SECONDS = 0.25
 _PROBE_SECONDS = 0.02
 
@@ -52,7 +50,6 @@ class Node:
         self.period = cfg.period
         self.fault = cfg.fault
         self.moore = not cfg.ports.feedthrough
-        self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.inputs = [InputPort(link, exp.seed, exp.participants[link.src].period)
                        for link in exp.inputs_of(name)]
         self.buffers: list[dict[int, Any]] = [{} for _ in self.inputs]
@@ -78,20 +75,35 @@ class Node:
     # -- wiring -----------------------------------------------------------------------
     def _declare(self) -> None:
         s = self.session
-        put = self.queue.put
+        # One FIFO inbox for everything addressed to this participant, received by blocking
+        # recv() on the main thread: no Python callback thread competes for the GIL on the
+        # hot path (measured: ~25% more round trips than callback + queue).
+        self.inbox = s.declare_subscriber(self.keys.inbox(self.name),
+                                          zenoh.handlers.FifoChannel(_INBOX_CAPACITY))
+        self._entities.append(self.inbox)
+        self.routes: dict[tuple[str, str], list[int]] = {}
         for index, port in enumerate(self.inputs):
-            key = self.keys.data(port.link.src, port.link.src_port)
-            self._entities.append(s.declare_subscriber(
-                key, lambda sample, i=index: put((i, sample.payload.to_bytes()))))
-        self._entities.append(s.declare_subscriber(
-            self.keys.down, lambda sample: put((_CONTROL, sample.payload.to_bytes()))))
+            self.routes.setdefault((port.link.src, port.link.src_port), []).append(index)
+        control_key = self.keys.control(self.name)
+        gone = messages.encode(messages.Abort(
+            reason="the orchestrator vanished (its Zenoh session closed)",
+            participant=bus.ORCHESTRATOR, step=-1), run=self.run_id, src=bus.ORCHESTRATOR)
+
+        def on_orchestrator(sample: zenoh.Sample) -> None:
+            # Rare event on a Zenoh thread: turn it into an inbox message for the main thread.
+            if sample.kind == zenoh.SampleKind.DELETE:
+                s.put(control_key, gone)
+
         self._entities.append(s.liveliness().declare_subscriber(
-            self.keys.alive(bus.ORCHESTRATOR),
-            lambda sample: put((_ORCHESTRATOR_GONE, b""))
-            if sample.kind == zenoh.SampleKind.DELETE else None))
-        linked = {link.src_port for link in self.exp.outputs_of(self.name)}
-        self.publishers = {port: bus.declare_reliable_publisher(s, self.keys.data(self.name, port))
-                           for port in linked}
+            self.keys.alive(bus.ORCHESTRATOR), on_orchestrator))
+        consumers: dict[str, set[str]] = {}
+        for link in self.exp.outputs_of(self.name):
+            consumers.setdefault(link.src_port, set()).add(link.dst)
+        self.publishers = {
+            port: [bus.declare_reliable_publisher(s, self.keys.data(dst, self.name, port))
+                   for dst in sorted(dsts)]
+            for port, dsts in consumers.items()
+        }
         self.up = bus.declare_reliable_publisher(s, self.keys.up(self.name))
         self.channels = {port: f"{self.name}.{port}" for port in self.cfg.ports.outputs
                          if self.exp.recording.records(f"{self.name}.{port}")}
@@ -113,54 +125,52 @@ class Node:
         self.up.put(messages.encode(body, run=self.run_id, src=self.name))
 
     # -- inbound ----------------------------------------------------------------------
-    def _handle(self, item: tuple[int, bytes]) -> None:
-        index, data = item
-        if index >= 0:
-            self._on_data(index, data)
-        elif index == _CONTROL:
-            try:
-                env = messages.decode(data)
-            except messages.DecodeError as err:
-                log.warning("%s: malformed control message rejected: %s", self.name, err)
-                self.counters["undecodable"] += 1
-                return
-            body = env.body
-            if isinstance(body, messages.Grant):
-                if body.until > self.grant:
-                    self.grant = body.until
-            elif isinstance(body, messages.Abort):
-                raise RunAborted(body.reason)
-        else:
-            raise RunAborted("the orchestrator vanished (its Zenoh session closed)")
-
-    def _on_data(self, index: int, data: bytes) -> None:
-        port = self.inputs[index]
+    def _handle(self, data: bytes) -> None:
         try:
             env = messages.decode(data)
         except messages.DecodeError as err:
-            k = err.header.get("k") if err.header.get("run") == self.run_id else None
-            if isinstance(k, int) and k >= 0:
-                # Header intact: the consumer knows which step it spoilt, and the law gets
-                # a rejected sample instead of the content.
-                self._store(index, k, Rejected(str(err)))
-            else:
-                self.counters["undecodable"] += 1
-                if self.counters["undecodable"] <= 3:
-                    log.warning("%s: undecodable message on %s rejected: %s", self.name,
-                                port.link.name, err)
+            self._on_malformed(err)
             return
         if env.run != self.run_id:
             self.counters["foreign"] += 1
             return
         body = env.body
+        if env.src == bus.ORCHESTRATOR:
+            if type(body) is messages.Grant:
+                if body.until > self.grant:
+                    self.grant = body.until
+            elif type(body) is messages.Abort:
+                raise RunAborted(body.reason)
+            return
+        indices = self.routes.get((env.src, env.port))
+        if indices is None:
+            self.counters["foreign"] += 1
+            return
         if type(body) is messages.Probe:
-            self.probed[index] = True
+            for index in indices:
+                self.probed[index] = True
             return
-        if type(body) is not port.link.message_type:
-            self._store(index, env.k, Rejected(
-                f"t: expected {port.link.message_type.__name__}, got {type(body).__name__}"))
+        for index in indices:
+            expected = self.inputs[index].link.message_type
+            if type(body) is not expected:
+                self._store(index, env.k, Rejected(
+                    f"t: expected {expected.__name__}, got {type(body).__name__}"))
+            else:
+                self._store(index, env.k, body)
+
+    def _on_malformed(self, err: messages.DecodeError) -> None:
+        header = err.header
+        indices = self.routes.get((header.get("src"), header.get("port")))
+        k = header.get("k")
+        if header.get("run") == self.run_id and indices and isinstance(k, int) and k >= 0:
+            # Header intact: the consumer knows which step it spoilt, and the law gets a
+            # rejected sample instead of the content.
+            for index in indices:
+                self._store(index, k, Rejected(str(err)))
             return
-        self._store(index, env.k, body)
+        self.counters["undecodable"] += 1
+        if self.counters["undecodable"] <= 3:
+            log.warning("%s: undecodable message rejected: %s", self.name, err)
 
     def _store(self, index: int, k: int, entry: Any) -> None:
         if k < self.oldest[index]:
@@ -168,12 +178,18 @@ class Node:
             return
         self.buffers[index][k] = entry
 
-    def _pump(self, timeout: float | None = None) -> bool:
-        try:
-            item = self.queue.get(timeout=timeout) if timeout is not None else self.queue.get()
-        except queue.Empty:
+    def _pump(self) -> None:
+        """Block until one message arrives and handle it."""
+        self._handle(self.inbox.recv().payload.to_bytes())
+
+    def _drain(self) -> bool:
+        """Handle whatever has arrived without blocking; False when nothing had."""
+        sample = self.inbox.try_recv()
+        if sample is None:
             return False
-        self._handle(item)
+        while sample is not None:
+            self._handle(sample.payload.to_bytes())
+            sample = self.inbox.try_recv()
         return True
 
     # -- phases -----------------------------------------------------------------------
@@ -187,13 +203,15 @@ class Node:
         while self.grant == 0:
             now = time.monotonic()
             if now >= next_probe:
-                for port, pub in self.publishers.items():
-                    pub.put(probe[port])
+                for port, pubs in self.publishers.items():
+                    for pub in pubs:
+                        pub.put(probe[port])
                 next_probe = now + _PROBE_SECONDS
             if not hello_sent and all(self.probed):
                 self._send_up(self._hello(ready=True))
                 hello_sent = True
-            self._pump(timeout=_PROBE_SECONDS)
+            if not self._drain():
+                time.sleep(0.002)  # start-up only: the inbox has no timed wait
 
     def _hello(self, ready: bool) -> messages.Hello:
         return messages.Hello(participant=self.name, pid=os.getpid(), host=socket.gethostname(),
@@ -231,18 +249,19 @@ class Node:
         for port, body in outputs.items():
             if fault is not None:
                 body = faults.spoil_value(fault, k, port, body)
-            pub = self.publishers.get(port)
+            pubs = self.publishers.get(port)
             channel = self.channels.get(port)
-            if pub is None and channel is None:
+            if pubs is None and channel is None:
                 continue
             data = messages.encode(body, run=self.run_id, src=self.name, port=port, k=k)
             if channel is not None:
                 with self.records_lock:
                     self.records.append((channel, k, data))
-            if pub is not None:
+            if pubs is not None:
                 if fault is not None:
                     data = faults.spoil_bytes(fault, k, port, data)
-                pub.put(data)
+                for pub in pubs:
+                    pub.put(data)
 
     def _report(self, final: bool = False) -> None:
         stats: dict[str, float] = {}
@@ -317,9 +336,8 @@ class Node:
                 last_report_time = time.monotonic()
                 next_report = k + 1 + report_every
                 self._report()
-            # Drain what has arrived without blocking: grants and aborts are seen promptly.
-            while not self.queue.empty():
-                self._pump(timeout=0)
+            # Take in what has arrived without blocking: grants and aborts are seen promptly.
+            self._drain()
         self.phase = "finished"
 
     def run(self) -> int:

@@ -365,6 +365,7 @@ class Orchestrator:
                 self._track_realtime(t0, previous)
             if all(p.final for p in self.peers.values()):
                 self.outcome.status = "completed"
+                self.outcome.stepping_finished_at = time.time()
                 return
             self._check_processes()
             gone = self._vanished()
@@ -408,6 +409,7 @@ class Orchestrator:
     def run(self) -> RunOutcome:
         outcome = self.outcome
         session = bus.open_session([self.endpoint], [])
+        log.info("run %s: orchestrator on %s", self.run_id, self.endpoint)
         entities: list[Any] = []
         down = None
         try:

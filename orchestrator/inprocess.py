@@ -183,6 +183,7 @@ class InProcessRun:
                 if self.progress is not None and k & 255 == 0:
                     self.progress(k)
             outcome.status = "completed"
+            outcome.stepping_finished_at = time.time()
         except KeyboardInterrupt:
             outcome.abort(f"interrupted (Ctrl-C) during step {self.last_completed + 1}",
                           status="interrupted")

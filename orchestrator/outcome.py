@@ -44,6 +44,7 @@ class RunOutcome:
     last_completed: int = -1
     started_at: float = field(default_factory=time.time)
     stepping_started_at: float = 0.0
+    stepping_finished_at: float = 0.0  # last step done (before shutdown and writing files)
     finished_at: float = 0.0
     aborted_at: float = 0.0
     participants: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -57,6 +58,8 @@ class RunOutcome:
         self.reason = reason
         self.failed_participant = participant
         self.aborted_at = time.time()
+        if self.stepping_started_at and not self.stepping_finished_at:
+            self.stepping_finished_at = self.aborted_at
 
     @property
     def ok(self) -> bool:

@@ -138,8 +138,10 @@ class Progress:
 def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: str,
               execution: str) -> dict[str, Any]:
     completed = outcome.last_completed + 1
-    stepping = (outcome.finished_at - outcome.stepping_started_at
-                if outcome.stepping_started_at else 0.0)
+    stepping = 0.0
+    if outcome.stepping_started_at:
+        end = outcome.stepping_finished_at or outcome.finished_at
+        stepping = end - outcome.stepping_started_at
     summary: dict[str, Any] = {
         "status": outcome.status,
         "reason": outcome.reason,

@@ -292,3 +292,47 @@ def test_in_process_crash_keeps_the_recording(tmp_path, cli):
     assert summary["failed_participant"] == "plant" and "InjectedCrash" in summary["reason"]
     assert summary["last_completed_step"] == 249
     assert load_recording(out)["controller.command"].k.max() == 249
+
+
+def test_garbage_on_the_bus_is_counted_and_never_reaches_the_law(tmp_path, cli):
+    import msgpack
+
+    import messages
+    from services.runtime import bus
+
+    path = arm_experiment(tmp_path, steps=2500, mode="realtime")
+    out = tmp_path / "run"
+    proc = cli.start("run", str(path), "--out", str(out))
+    watcher = LineWatcher(proc.stderr)
+    _, match = watcher.wait_for(r"run (\S+): orchestrator on (tcp/\S+)")
+    run_id, endpoint = match.group(1), match.group(2)
+    watcher.wait_for(r"controller is ready")
+    watcher.wait_for(r"plant is ready")
+    keys = bus.Keys(run_id)
+    session = bus.open_session([], [endpoint])
+    try:
+        key = keys.data("plant", "controller", "command")
+        publisher = bus.declare_reliable_publisher(session, key)
+        matched = threading.Event()
+        listener = publisher.declare_matching_listener(
+            lambda status: matched.set() if status.matching else None)
+        if publisher.matching_status.matching:
+            matched.set()
+        assert matched.wait(10), "the plant's inbox never became visible to the test session"
+        publisher.put(b"\xc1 definitely not msgpack")
+        publisher.put(msgpack.packb({"v": 99, "t": "JointCommand"}))
+        foreign = messages.encode(messages.JointCommand("torque", messages.array([1e9, 1e9])),
+                                  run="some-other-run", src="controller", port="command", k=5)
+        publisher.put(foreign)
+        # an Abort that does not come from this run's orchestrator must not stop the run
+        publisher.put(messages.encode(messages.Abort("spoof", "x", 1), run="some-other-run",
+                                      src="orchestrator"))
+        listener.undeclare()
+    finally:
+        session.close()
+    assert finished(proc, timeout=60) == 0, watcher.text()
+    summary = json.loads((out / "summary.json").read_text())
+    plant = summary["participants"]["plant"]
+    assert plant["undecodable"] == 2
+    assert plant["foreign"] == 2
+    assert plant["refused_commands"] == 0

@@ -22,6 +22,7 @@ from orchestrator.outcome import ParticipantTiming, RunOutcome
 from services.registry import get_kind
 from services.runtime import faults
 from services.runtime.inputs import InputPort, Rejected
+from services.runtime.node import quiet_gc
 
 log = logging.getLogger("cosim.inprocess")
 
@@ -151,6 +152,8 @@ class InProcessRun:
         watchdog = _Watchdog(self, exp.step_deadline)
         watchdog.start()
         outcome.stepping_started_at = time.time()
+        gc_quiet = quiet_gc()
+        gc_quiet.__enter__()
         try:
             for k in range(steps):
                 for node in self.moore:
@@ -193,6 +196,7 @@ class InProcessRun:
             outcome.abort(f"participant {name!r} failed at step {k}: "
                           f"{type(err).__name__}: {err}", participant=name)
         finally:
+            gc_quiet.__exit__(None, None, None)
             watchdog.stop()
             outcome.last_completed = self.last_completed
             outcome.finished_at = time.time()

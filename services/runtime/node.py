@@ -8,12 +8,15 @@ waits.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import logging
 import os
 import socket
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +33,26 @@ log = logging.getLogger("cosim.node")
 _INBOX_CAPACITY = 16384
 _REPORT_SECONDS = 0.25
 _PROBE_SECONDS = 0.02
+
+
+@contextlib.contextmanager
+def quiet_gc() -> Iterator[None]:
+    """Keep the cyclic garbage collector off the step loop's back while stepping.
+
+    Each step allocates a few dozen short-lived objects and no reference cycles, so the
+    default threshold (a generation-0 pass every 700 allocations) runs the collector every
+    few steps for nothing; everything built before stepping is frozen out of its scans.
+    Measured on the quickstart: 3,000 -> 3,700 steps/s distributed.
+    """
+    threshold = gc.get_threshold()
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 20, 20)
+    try:
+        yield
+    finally:
+        gc.set_threshold(*threshold)
+        gc.unfreeze()
 
 
 class RunAborted(Exception):
@@ -349,7 +372,8 @@ class Node:
             self._declare()
             self._send_up(self._hello(ready=False))
             self._handshake()
-            self._steps()
+            with quiet_gc():
+                self._steps()
             self._report(final=True)
             return 0
         except RunAborted as err:

@@ -336,3 +336,20 @@ def test_garbage_on_the_bus_is_counted_and_never_reaches_the_law(tmp_path, cli):
     assert plant["undecodable"] == 2
     assert plant["foreign"] == 2
     assert plant["refused_commands"] == 0
+
+
+def test_killed_external_participant_is_seen_through_its_liveliness(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=400_000)
+    out = tmp_path / "ext"
+    orch = cli.start("run", str(path), "--external", "--out", str(out))
+    watcher = LineWatcher(orch.stderr)
+    _, match = watcher.wait_for(r"listening on (tcp/[0-9.]+:\d+)")
+    served = {name: cli.start("serve", name, "--experiment", str(path), "--connect",
+                              match.group(1)) for name in ("plant", "controller")}
+    watcher.wait_for(r"^step \d+/400000")
+    killed_at = time.time()
+    os.kill(served["controller"].pid, signal.SIGKILL)
+    aborted_at, _ = watcher.wait_for(r"run aborted: .*controller.*vanished")
+    assert aborted_at - killed_at < 1.0, watcher.text()
+    assert finished(orch) == 1
+    assert served["plant"].wait(timeout=20) != 0  # told to stop, it stops

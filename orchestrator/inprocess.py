@@ -91,7 +91,10 @@ class InProcessRun:
         for link in exp.links.values():
             self.routes.setdefault((link.src, link.src_port), []).append(
                 self.mailboxes[link.name])
-        self._oldest = {name: 0 for name in exp.links}
+        for node in self.nodes.values():
+            # (input port, its visible-step function, its mailbox, oldest kept step)
+            node.plan = [[port, port.visible.at, self.mailboxes[port.link.name], 0]
+                         for port in node.inputs]
         # Per node and output port: (recorded channel or None, mailboxes it feeds), resolved
         # once so the step loop does no lookups by name.
         for node in self.nodes.values():
@@ -130,18 +133,17 @@ class InProcessRun:
 
     def _samples(self, node: _Node, k: int) -> dict[str, Any]:
         out = {}
-        for port in node.inputs:
-            j = port.visible.at(k)
-            name = port.link.name
-            box = self.mailboxes[name]
+        for entry in node.plan:
+            port, visible_at, box, oldest = entry
+            j = visible_at(k)
             out[port.port] = port.sample(k, j, box.get(j) if j >= 0 else None)
-            oldest = self._oldest[name]
             if j > oldest:
+                # Nothing older than the newest visible message is ever needed again.
                 step = port.producer_period
                 while oldest < j:
                     box.pop(oldest, None)
                     oldest += step
-                self._oldest[name] = oldest
+                entry[3] = oldest
         return out
 
     def run(self) -> RunOutcome:

@@ -122,6 +122,7 @@ class Experiment:
     step_deadline: float
     startup_timeout: float
     grant_window: int
+    busy_wait: float
     recording: RecordingConfig
     participants: Mapping[str, ParticipantConfig]
     links: Mapping[str, LinkConfig]
@@ -151,6 +152,17 @@ def parse_duration(value: Any, path: str, problems: Problems) -> float | None:
     problems.add(path, "expected a duration such as \"3ms\", \"250us\" or \"0.01s\", "
                  f"got {value!r}")
     return None
+
+
+def _parse_seconds(value: Any, path: str, problems: Problems) -> float:
+    """Seconds from a number or a duration string (\"500us\")."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if math.isfinite(value) and value >= 0:
+            return float(value)
+        problems.add(path, f"must be a finite number of seconds >= 0, got {value!r}")
+        return 0.0
+    seconds = parse_duration(value, path, problems)
+    return 0.0 if seconds is None else seconds
 
 
 def _steps_value(
@@ -371,6 +383,7 @@ def parse_experiment(
     step_deadline = top.number("step_deadline", 5.0, exclusive_minimum=0.0)
     startup_timeout = top.number("startup_timeout", 30.0, exclusive_minimum=0.0)
     grant_window = top.integer("grant_window", 256, minimum=1)
+    busy_wait = top.custom("busy_wait", _parse_seconds, 0.0005)
     rec = top.table_of("recording", {})
     recording = RecordingConfig(
         enabled=rec.boolean("enabled", True),
@@ -489,7 +502,8 @@ def parse_experiment(
     return Experiment(
         name=name, description=description, dt=dt, steps=steps, seed=seed, mode=mode,
         realtime_factor=realtime_factor, max_lag=max_lag, step_deadline=step_deadline,
-        startup_timeout=startup_timeout, grant_window=grant_window, recording=recording,
+        startup_timeout=startup_timeout, grant_window=grant_window, busy_wait=busy_wait,
+        recording=recording,
         participants=participants, links=links, raw=raw, base_dir=base_dir, source=source,
         notes=tuple(notes),
     )

@@ -78,6 +78,7 @@ class Node:
         self.buffers: list[dict[int, Any]] = [{} for _ in self.inputs]
         self.oldest = [0 for _ in self.inputs]
         self.probed = [False for _ in self.inputs]
+        self.busy_wait = exp.busy_wait
         self.grant = 0
         self.k = -1
         self.last_done = -1
@@ -202,8 +203,26 @@ class Node:
         self.buffers[index][k] = entry
 
     def _pump(self) -> None:
-        """Block until one message arrives and handle it."""
-        self._handle(self.inbox.recv().payload.to_bytes())
+        """Wait until one message arrives and handle it.
+
+        For up to ``busy_wait`` seconds the inbox is polled, yielding the CPU between polls,
+        before blocking: a process that sleeps in recv() wakes on a cold core and then runs
+        its next step several times slower (measured: decode 5 µs in a loop, 25-30 µs after
+        each wake). Polling with sched_yield keeps the core warm without starving Zenoh's
+        own threads, which a plain spin does on two cores.
+        """
+        inbox = self.inbox
+        sample = inbox.try_recv()
+        if sample is None and self.busy_wait > 0.0:
+            clock = time.perf_counter
+            limit = clock() + self.busy_wait
+            yield_cpu = os.sched_yield
+            while sample is None and clock() < limit:
+                yield_cpu()
+                sample = inbox.try_recv()
+        if sample is None:
+            sample = inbox.recv()
+        self._handle(sample.payload.to_bytes())
 
     def _drain(self) -> bool:
         """Handle whatever has arrived without blocking; False when nothing had."""
@@ -372,6 +391,8 @@ class Node:
             self._declare()
             self._send_up(self._hello(ready=False))
             self._handshake()
+            log.debug("%s: stepping; Zenoh peers: %d", self.name,
+                      len(list(self.session.info.peers_zid())))
             with quiet_gc():
                 self._steps()
             self._report(final=True)

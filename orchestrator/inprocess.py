@@ -21,7 +21,7 @@ from orchestrator.config import Experiment
 from orchestrator.outcome import ParticipantTiming, RunOutcome
 from services.registry import get_kind
 from services.runtime import faults
-from services.runtime.inputs import InputPort, Rejected
+from services.runtime.inputs import InputPort, Rejected, input_channel, input_record
 from services.runtime.node import quiet_gc
 
 log = logging.getLogger("cosim.inprocess")
@@ -62,7 +62,9 @@ class _Node:
         self.participant = get_kind(cfg.kind).build(cfg.params, exp.context(name))
         self.moore = not cfg.ports.feedthrough
         self.inputs = [
-            InputPort(link, exp.seed, exp.participants[link.src].period)
+            InputPort(link, exp.seed, exp.participants[link.src].period,
+                      input_channel(name, link.dst_port)
+                      if exp.recording.records(input_channel(name, link.dst_port)) else None)
             for link in exp.inputs_of(name)
         ]
         self.timing = ParticipantTiming()
@@ -136,7 +138,9 @@ class InProcessRun:
         for entry in node.plan:
             port, visible_at, box, oldest = entry
             j = visible_at(k)
-            out[port.port] = port.sample(k, j, box.get(j) if j >= 0 else None)
+            sample = out[port.port] = port.sample(k, j, box.get(j) if j >= 0 else None)
+            if port.channel is not None:
+                self.records.append((port.channel, k, input_record(sample)))
             if j > oldest:
                 # Nothing older than the newest visible message is ever needed again.
                 step = port.producer_period

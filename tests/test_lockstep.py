@@ -92,7 +92,13 @@ def test_jitter_and_drop_reach_the_consumer_as_their_fates_say(tmp_path):
     link = exp.links["state"]
     visible = VisibleStep(LinkFates(exp.seed, "state", link.delay_steps, link.jitter,
                                     link.drop, 1))
-    ages = [k - visible.at(k) for k in range(exp.steps) if visible.at(k) >= 0]
+    seen = [visible.at(k) for k in range(exp.steps)]
+    ages = [k - j for k, j in enumerate(seen) if j >= 0]
+    # what the controller saw, step by step, is in the recording
+    saw = recording["controller.in.state"]["values"]
+    assert saw[:, 0].tolist() == seen
+    assert np.array_equal(saw[:, 1], [k - j if j >= 0 else np.nan for k, j in enumerate(seen)],
+                          equal_nan=True)
     stats = summary["participants"]["controller"]
     assert stats["input.state.age_mean"] == pytest.approx(np.mean(ages), rel=1e-12)
     assert stats["input.state.age_max"] == max(ages)

@@ -2,11 +2,28 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import messages
 from services.runtime.links import LinkFates, VisibleStep
 from services.runtime.participant import InputSample
+
+INPUT_RECORD_NAMES = ("source_step", "age", "rejected")
+
+
+def input_channel(consumer: str, port: str) -> str:
+    """Recording channel of what a consumer saw on an input: "controller.in.state"."""
+    return f"{consumer}.in.{port}"
+
+
+def input_record(sample: InputSample) -> messages.NamedVector:
+    """What the consumer saw at a step: the producer step, its age (NaN before anything
+    was visible) and whether it was rejected (1) — latency made visible in the recording."""
+    age = math.nan if sample.age is None else float(sample.age)
+    return messages.NamedVector(INPUT_RECORD_NAMES, messages.array(
+        [float(sample.source_step), age, 0.0 if sample.rejected is None else 1.0]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -20,10 +37,12 @@ class InputPort:
     """One input of a participant, fed by one link, with its fates and zero-order hold."""
 
     __slots__ = ("port", "link", "visible", "producer_period", "_initial", "age_sum", "age_max",
-                 "samples", "rejected")
+                 "samples", "rejected", "channel", "_last_rejected")
 
-    def __init__(self, link, seed: int, producer_period: int) -> None:
+    def __init__(self, link, seed: int, producer_period: int, channel: str | None = None) -> None:
         self.port = link.dst_port
+        self.channel = channel
+        self._last_rejected = -1
         self.link = link
         self.producer_period = producer_period
         self.visible = VisibleStep(
@@ -45,7 +64,9 @@ class InputPort:
         if age > self.age_max:
             self.age_max = age
         if type(entry) is Rejected:
-            self.rejected += 1
+            if j != self._last_rejected:  # a held rejected message counts once
+                self._last_rejected = j
+                self.rejected += 1
             return InputSample(None, j, age, entry.reason)
         return InputSample(entry, j, age, None)
 

@@ -25,7 +25,7 @@ import zenoh
 import messages
 from services.registry import get_kind
 from services.runtime import bus, faults
-from services.runtime.inputs import InputPort, Rejected
+from services.runtime.inputs import InputPort, Rejected, input_channel, input_record
 from services.runtime.params import ExperimentError
 
 log = logging.getLogger("cosim.node")
@@ -73,8 +73,12 @@ class Node:
         self.period = cfg.period
         self.fault = cfg.fault
         self.moore = not cfg.ports.feedthrough
-        self.inputs = [InputPort(link, exp.seed, exp.participants[link.src].period)
-                       for link in exp.inputs_of(name)]
+        self.inputs = [
+            InputPort(link, exp.seed, exp.participants[link.src].period,
+                      input_channel(name, link.dst_port)
+                      if exp.recording.records(input_channel(name, link.dst_port)) else None)
+            for link in exp.inputs_of(name)]
+        self.input_log: list[tuple[str, int, Any]] = []
         self.buffers: list[dict[int, Any]] = [{} for _ in self.inputs]
         self.oldest = [0 for _ in self.inputs]
         self.probed = [False for _ in self.inputs]
@@ -283,7 +287,11 @@ class Node:
                         buffer.pop(oldest, None)
                         oldest += step
                     self.oldest[index] = oldest
-            samples[port.port] = port.sample(k, j, entry)
+            sample = samples[port.port] = port.sample(k, j, entry)
+            if port.channel is not None:
+                # Encoded at report time, off the path from input to output.
+                with self.records_lock:
+                    self.input_log.append((port.channel, k, sample))
         return samples
 
     def _publish(self, k: int, outputs: dict[str, Any]) -> None:
@@ -311,6 +319,11 @@ class Node:
             stats = self.stats()
         with self.records_lock:
             records, self.records = self.records, []
+            log_, self.input_log = self.input_log, []
+            run, src = self.run_id, self.name
+            records.extend((channel, k, messages.encode(input_record(sample), run=run, src=src,
+                                                        port=channel, k=k))
+                           for channel, k, sample in log_)
             done = messages.StepDone(participant=self.name, k=self.last_done, final=final,
                                      records=tuple(records), stats=stats)
         self._send_up(done)

@@ -1,4 +1,4 @@
-"""Metrics of a run from its recording: tracking error per controller, and the figure of it."""
+"""Metrics of a run from its recording: tracking error per controller, contact forces, figures."""
 
 from __future__ import annotations
 
@@ -90,3 +90,36 @@ def plot_tracking(exp: Experiment, channels: dict[str, Channel], path: Path) -> 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
+
+
+def _force_stats(force: np.ndarray) -> dict[str, float]:
+    return {
+        "mean_n": float(np.mean(force)),
+        "rms_n": float(np.sqrt(np.mean(force**2))),
+        "max_n": float(np.max(force)),
+    }
+
+
+def force_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
+    """Force statistics (N) of every recorded Wrench (norm of its force) and of every
+    NamedVector carrying a ``force_n`` entry (a force sensor reading); where the reading also
+    carries ``target_force_n``, the mean, mean absolute and RMS error of force − target."""
+    out: dict[str, Any] = {}
+    for name, channel in sorted(channels.items()):
+        if len(channel) == 0:
+            continue
+        if channel.type == "Wrench":
+            stats = _force_stats(np.linalg.norm(channel["force"], axis=1))
+            out[name] = {"samples": len(channel), **stats}
+        elif channel.type == "NamedVector" and "force_n" in channel["names"][0]:
+            names = list(channel["names"][0])
+            values = channel["values"]
+            force = values[:, names.index("force_n")]
+            entry: dict[str, Any] = {"samples": len(channel), **_force_stats(force)}
+            if "target_force_n" in names:
+                error = force - values[:, names.index("target_force_n")]
+                entry["error_mean_n"] = float(np.mean(error))
+                entry["error_mean_abs_n"] = float(np.mean(np.abs(error)))
+                entry["error_rms_n"] = float(np.sqrt(np.mean(error**2)))
+            out[name] = entry
+    return out

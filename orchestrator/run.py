@@ -16,7 +16,7 @@ from typing import Any
 
 from orchestrator import inprocess
 from orchestrator.config import Experiment, to_toml
-from orchestrator.metrics import plot_tracking, tracking_metrics
+from orchestrator.metrics import force_metrics, plot_tracking, tracking_metrics
 from orchestrator.outcome import RunOutcome
 from orchestrator.recording import RecordingWriter, load_recording
 
@@ -182,6 +182,9 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
         try:
             channels = load_recording(folder.recording)
             metrics["tracking"] = tracking_metrics(exp, channels)
+            forces = force_metrics(channels)
+            if forces:
+                metrics["force"] = forces
             if exp.recording.plot and plot_tracking(exp, channels, folder.plot):
                 summary["plot"] = folder.plot.name
         except Exception as err:  # metrics must never cost the user the run folder

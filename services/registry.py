@@ -50,6 +50,7 @@ class Kind:
 _KIND_MODULES: dict[str, str] = {
     "mujoco": "services.plant_mujoco.kind",
     "controller": "services.controllers.kind",
+    "human": "services.human.kind",
 }
 
 

@@ -50,9 +50,10 @@ def test_plant_defaults_parse_and_build(ctx):
     )
     kind = get_kind("mujoco")
     table = kind.ports(params)
-    assert set(table.inputs) == {"command", "wrench"}
+    assert set(table.inputs) == {"command", "wrench", "joint_torque"}
     assert set(table.outputs) == {"state", "status"}
-    assert table.feedthrough is False and table.optional_inputs == frozenset({"wrench"})
+    assert table.feedthrough is False
+    assert table.optional_inputs == frozenset({"wrench", "joint_torque"})
     plant = kind.build(params, ctx)
     assert isinstance(plant, MujocoPlant) and plant.model.opt.timestep == 1e-3
 

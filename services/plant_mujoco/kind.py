@@ -133,7 +133,7 @@ def ports(params: MujocoParams) -> PortTable:
         inputs=MujocoPlant.inputs,
         outputs=MujocoPlant.outputs,
         feedthrough=False,
-        optional_inputs=frozenset({"wrench"}),
+        optional_inputs=frozenset({"wrench", "joint_torque"}),
     )
 
 
@@ -152,7 +152,7 @@ def build(params: MujocoParams, ctx: BuildContext) -> MujocoPlant:
 
 KIND = Kind(
     name="mujoco",
-    summary="MuJoCo plant: an MJCF arm with torque motors, torque limits and wrench input",
+    summary="MuJoCo plant: MJCF arm, torque motors and limits, wrench and joint-torque inputs",
     parse=parse,
     ports=ports,
     build=build,

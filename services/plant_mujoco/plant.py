@@ -50,10 +50,24 @@ class MujocoPlant(Participant):
     arrived) means zero torque and is not a refusal. A wrench (force and torque in world
     axes) acts at the named site's current position on the site's body; one naming an
     unknown site, non-finite or malformed is refused and counted.
+
+    ``joint_torque`` is an optional NamedVector of external joint torques (an interaction
+    torque from a cuff, say), named by joint: each is added on its joint's degree of freedom
+    for this step, on top of the actuators and the wrench. One naming an unknown joint,
+    naming a joint twice, non-finite or malformed is refused whole and counted.
+
+    A model may have fewer actuators than joints (nu < nv): a series elastic actuator is a
+    motor-side joint driven by the motor and coupled to the link joint by a spring (an MJCF
+    tendon with stiffness), so the link joint itself has no actuator. Commands and torque
+    limits have one entry per actuator; q, q̇ and tau one per joint.
     """
 
     feedthrough = False
-    inputs = ports(PortSpec("command", JointCommand), PortSpec("wrench", Wrench))
+    inputs = ports(
+        PortSpec("command", JointCommand),
+        PortSpec("wrench", Wrench),
+        PortSpec("joint_torque", NamedVector),
+    )
     outputs = ports(PortSpec("state", JointState), PortSpec("status", NamedVector))
 
     def __init__(
@@ -119,6 +133,9 @@ class MujocoPlant(Participant):
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
         self._wrench_site = -1          # site id of the wrench applied this step, -1 = none
+        self._dofs = {model.joint(j).name: int(model.jnt_dofadr[j]) for j in range(model.njnt)}
+        self._joint_torque: list[tuple[int, float]] = []  # (dof, torque) applied this step
+        self._applied = False           # qfrc_applied holds something from the last step
         self._forward_done = False      # mj_step1 has run for the current state
         # Live views of MuJoCo's warning counters: MuJoCo answers a bad qpos/qvel/qacc by
         # resetting the data, so a counter moving is the only sign the run blew up.
@@ -138,6 +155,7 @@ class MujocoPlant(Participant):
         self.refused_commands = 0
         self.saturated_commands = 0
         self.refused_wrenches = 0
+        self.refused_joint_torques = 0
         self.steps_advanced = 0
         self._status: NamedVector | None = None
         self._status_counts: tuple[int, int] = (-1, -1)
@@ -173,18 +191,22 @@ class MujocoPlant(Participant):
         self._forward_done = False
         data.ctrl[:] = self._command(inputs.get("command"))
         wrench_site = self._wrench(inputs.get("wrench"))
-        if wrench_site >= 0 or self._wrench_site >= 0:
+        joint_torque = self._joint_torques(inputs.get("joint_torque"))
+        applied = wrench_site >= 0 or bool(joint_torque)
+        if applied or self._applied:
             data.qfrc_applied[:] = 0.0
         self._wrench_site = wrench_site
-        if wrench_site >= 0:
-            self._apply_wrench()
+        self._joint_torque = joint_torque
+        self._applied = applied
+        if applied:
+            self._apply_external()
         mujoco.mj_step2(model, data)
         for _ in range(self.substeps - 1):
             if wrench_site >= 0:
                 # The site moved during the previous substep: the force's lever arm must too.
                 mujoco.mj_step1(model, data)
                 data.qfrc_applied[:] = 0.0
-                self._apply_wrench()
+                self._apply_external()
                 mujoco.mj_step2(model, data)
             else:
                 mujoco.mj_step(model, data)
@@ -271,6 +293,44 @@ class MujocoPlant(Participant):
             log.warning("plant refused wrench #%d (%s)", self.refused_wrenches, reason)
         return -1
 
+    def _joint_torques(self, sample: InputSample | None) -> list[tuple[int, float]]:
+        """(dof, torque) pairs of a valid joint-torque sample, [] for none or refused."""
+        if sample is None:
+            return []
+        if sample.rejected is not None:
+            return self._refuse_joint_torque(f"rejected on the wire: {sample.rejected}")
+        vector = sample.value
+        if vector is None:
+            return []
+        try:
+            names = [str(name) for name in vector.names]
+            values = np.asarray(vector.values, dtype=np.float64).tolist()
+        except (TypeError, ValueError, AttributeError) as exc:
+            return self._refuse_joint_torque(f"not a named vector of numbers ({exc})")
+        if len(names) != len(values) or len(set(names)) != len(names):
+            return self._refuse_joint_torque(f"names {names} do not label {len(values)} values")
+        unknown = [name for name in names if name not in self._dofs]
+        if unknown:
+            return self._refuse_joint_torque(
+                f"unknown joints {unknown}; joints: {', '.join(self._dofs)}"
+            )
+        if not all(map(math.isfinite, values)):
+            return self._refuse_joint_torque(f"non-finite joint torque {values}")
+        return [(self._dofs[name], value) for name, value in zip(names, values, strict=True)]
+
+    def _refuse_joint_torque(self, reason: str) -> list[tuple[int, float]]:
+        self.refused_joint_torques += 1
+        if self.refused_joint_torques % _WARN_EVERY == 1:
+            log.warning("plant refused joint torque #%d (%s)", self.refused_joint_torques, reason)
+        return []
+
+    def _apply_external(self) -> None:
+        if self._wrench_site >= 0:
+            self._apply_wrench()
+        applied = self.data.qfrc_applied
+        for dof, torque in self._joint_torque:
+            applied[dof] += torque
+
     def _apply_wrench(self) -> None:
         site = self._wrench_site
         mujoco.mj_applyFT(
@@ -304,6 +364,7 @@ class MujocoPlant(Participant):
             "refused_commands": float(self.refused_commands),
             "saturated_commands": float(self.saturated_commands),
             "refused_wrenches": float(self.refused_wrenches),
+            "refused_joint_torques": float(self.refused_joint_torques),
             "steps_advanced": float(self.steps_advanced),
         }
 
@@ -316,12 +377,19 @@ def _frozen_copy(values: np.ndarray) -> np.ndarray:
 
 
 def check_model(model: mujoco.MjModel) -> None:
-    """Raise ValueError unless the model is a fixed-base arm with one motor per joint."""
-    if not (model.nq == model.nv == model.nu) or model.nu == 0:
+    """Raise ValueError unless the model is a fixed-base chain of hinge/slide joints with
+    1 to nv actuators, each acting on one joint (SEA motor-side joints count as joints)."""
+    if model.nq != model.nv or not 1 <= model.nu <= model.nv:
         raise ValueError(
-            "the MuJoCo plant needs one actuator per joint and no free or ball joints "
-            f"(nq = nv = nu); this model has nq={model.nq}, nv={model.nv}, nu={model.nu}"
+            "the MuJoCo plant needs hinge or slide joints only (nq = nv) and 1 to nv "
+            f"actuators; this model has nq={model.nq}, nv={model.nv}, nu={model.nu}"
         )
+    for i in range(model.nu):
+        if model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT:
+            raise ValueError(
+                f"actuator {model.actuator(i).name!r} does not act on a joint; the plant "
+                "supports joint actuators only"
+            )
 
 
 def _vector(name: str, values: Sequence[float], n: int) -> list[float]:

@@ -52,6 +52,12 @@ def _print_summary(summary: dict, folder: Path) -> None:
         rmse = ", ".join(f"{v:.3g}" for v in m["joint_rmse_rad"])
         print(f"  {controller}: joint RMSE [{rmse}] rad, end-effector RMSE "
               f"{m['ee_rmse_m'] * 1000:.3g} mm (max {m['ee_max_error_m'] * 1000:.3g} mm)")
+    for channel, m in summary.get("metrics", {}).get("force", {}).items():
+        line = f"  {channel}: force mean {m['mean_n']:.1f} N, RMS {m['rms_n']:.1f} N, " \
+            f"max {m['max_n']:.1f} N"
+        if "error_rms_n" in m:
+            line += f", error vs target RMS {m['error_rms_n']:.1f} N"
+        print(line)
     print(f"  run folder: {folder}")
 
 

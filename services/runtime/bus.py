@@ -72,6 +72,10 @@ class Keys:
     def alive(self, participant: str) -> str:
         return f"{self.base}/alive/{participant}"
 
+    def query(self, participant: str, name: str) -> str:
+        """A request/reply service a participant offers (see Participant.queries)."""
+        return f"{self.base}/svc/{participant}/{name}"
+
     def status(self, participant: str) -> str:
         return f"{self.base}/status/{participant}"
 

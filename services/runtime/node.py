@@ -136,6 +136,9 @@ class Node:
         self.channels = {port: f"{self.name}.{port}" for port in self.cfg.ports.outputs
                          if self.exp.recording.records(f"{self.name}.{port}")}
         self._entities.append(s.declare_queryable(self.keys.status(self.name), self._on_status))
+        for query_name, handler in self.participant.queries().items():
+            self._entities.append(s.declare_queryable(
+                self.keys.query(self.name, query_name), self._query_handler(query_name, handler)))
         self._entities.append(s.liveliness().declare_token(self.keys.alive(self.name)))
 
     def _on_status(self, query: zenoh.Query) -> None:
@@ -148,6 +151,21 @@ class Node:
         # Only a stalled run asks for status: hand over what is recorded so far, so the
         # recording keeps every step this participant completed even if it never recovers.
         self._report()
+
+    def _query_handler(self, query_name: str, handler):
+        key = self.keys.query(self.name, query_name)
+
+        def answer(query: zenoh.Query) -> None:
+            request = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                reply = handler(request)
+            except Exception as err:  # a bad request must never take the participant down
+                self.counters["query_errors"] = self.counters.get("query_errors", 0) + 1
+                query.reply_err(f"{self.name}/{query_name}: {type(err).__name__}: {err}")
+                return
+            query.reply(key, reply)
+
+        return answer
 
     def _send_up(self, body: Any) -> None:
         self.up.put(messages.encode(body, run=self.run_id, src=self.name))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -65,6 +65,14 @@ class Participant:
         raise TypeError(
             f"{type(self).__name__} has no feedthrough but does not implement advance()"
         )
+
+    def queries(self) -> Mapping[str, Callable[[bytes], bytes]]:
+        """Request/reply services offered on the bus, by name (a model snapshot, a batch
+        prediction). Each handler gets the request bytes and returns the reply bytes; an
+        exception becomes an error reply carrying its message. Handlers run on a Zenoh thread
+        while the step loop goes on, so they may only read state that is safe to read then
+        (for example an immutable snapshot that the step loop replaces whole)."""
+        return {}
 
     def diagnostics(self) -> dict[str, float]:
         """Counters and figures the participant wants in the run summary (refusals, ...)."""

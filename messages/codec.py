@@ -22,7 +22,9 @@ from .types import (
     Hello,
     JointCommand,
     JointState,
+    Matrix,
     NamedVector,
+    Prediction,
     Probe,
     Status,
     StepDone,
@@ -107,6 +109,15 @@ def _enc_named_vector(m: NamedVector) -> dict:
     return {"names": tuple(m.names), "values": _ext(m.values)}
 
 
+def _enc_matrix(m: Matrix) -> dict:
+    return {"rows": _index(m.rows), "cols": _index(m.cols), "values": _ext(m.values)}
+
+
+def _enc_prediction(m: Prediction) -> dict:
+    return {"rows": _index(m.rows), "outputs": _index(m.outputs), "mean": _ext(m.mean),
+            "variance": _ext(m.variance)}
+
+
 def _enc_hello(m: Hello) -> dict:
     # index()/bool()/dict() turn numpy scalars and Mapping types into what msgpack can pack.
     return {
@@ -156,6 +167,8 @@ _ENCODERS: dict[type, tuple[str, Callable[[object], dict]]] = {
     JointCommand: ("JointCommand", _enc_joint_command),
     Wrench: ("Wrench", _enc_wrench),
     NamedVector: ("NamedVector", _enc_named_vector),
+    Matrix: ("Matrix", _enc_matrix),
+    Prediction: ("Prediction", _enc_prediction),
     Hello: ("Hello", _enc_hello),
     Configure: ("Configure", _enc_configure),
     Grant: ("Grant", _enc_grant),
@@ -584,6 +597,41 @@ def _dec_named_vector(b: dict) -> NamedVector:
     return NamedVector(names, values)
 
 
+_MX_FIELDS = ("rows", "cols", "values")
+_MX_KEYS = frozenset(_MX_FIELDS)
+
+
+def _dec_matrix(b: dict) -> Matrix:
+    if b.keys() != _MX_KEYS:
+        raise _keys_error(b, "Matrix", _MX_FIELDS)
+    rows = _int(b["rows"], "body.rows", minimum=0)
+    cols = _int(b["cols"], "body.cols", minimum=1)
+    values = _array(b["values"], "body.values")
+    _length(values, "body.values", rows * cols, " (rows x cols)")
+    if not _finite(values):
+        raise _not_finite("body.values", values)
+    return Matrix(rows, cols, values)
+
+
+_PR_FIELDS = ("rows", "outputs", "mean", "variance")
+_PR_KEYS = frozenset(_PR_FIELDS)
+
+
+def _dec_prediction(b: dict) -> Prediction:
+    if b.keys() != _PR_KEYS:
+        raise _keys_error(b, "Prediction", _PR_FIELDS)
+    rows = _int(b["rows"], "body.rows", minimum=0)
+    outputs = _int(b["outputs"], "body.outputs", minimum=1)
+    mean = _array(b["mean"], "body.mean")
+    variance = _array(b["variance"], "body.variance")
+    _length(mean, "body.mean", rows * outputs, " (rows x outputs)")
+    _length(variance, "body.variance", rows * outputs, " (rows x outputs)")
+    for name, a in (("body.mean", mean), ("body.variance", variance)):
+        if not _finite(a):
+            raise _not_finite(name, a)
+    return Prediction(rows, outputs, mean, variance)
+
+
 _HELLO_FIELDS = ("participant", "pid", "host", "ready", "versions")
 _HELLO_KEYS = frozenset(_HELLO_FIELDS)
 
@@ -703,6 +751,8 @@ _DECODERS: dict[str, Callable[[dict], object]] = {
     "JointCommand": _dec_joint_command,
     "Wrench": _dec_wrench,
     "NamedVector": _dec_named_vector,
+    "Matrix": _dec_matrix,
+    "Prediction": _dec_prediction,
     "Hello": _dec_hello,
     "Configure": _dec_configure,
     "Grant": _dec_grant,
@@ -804,6 +854,17 @@ _SPECS: dict[type, tuple[tuple[str, str, dict], ...]] = {
     NamedVector: (
         ("names", "names", {}),
         ("values", "array_nan", {}),
+    ),
+    Matrix: (
+        ("rows", "int", {"minimum": 0}),
+        ("cols", "int", {"minimum": 1}),
+        ("values", "array", {}),
+    ),
+    Prediction: (
+        ("rows", "int", {"minimum": 0}),
+        ("outputs", "int", {"minimum": 1}),
+        ("mean", "array", {}),
+        ("variance", "array", {}),
     ),
     Hello: (
         ("participant", "str", {}),

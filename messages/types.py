@@ -17,6 +17,8 @@ __all__ = [
     "JointCommand",
     "JointState",
     "NamedVector",
+    "Matrix",
+    "Prediction",
     "Probe",
     "StepDone",
     "Wrench",
@@ -104,6 +106,40 @@ class NamedVector:
         return tuple(self.names) == tuple(other.names) and _bits(self.values) == _bits(other.values)
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Matrix:
+    """A row-major rows x cols matrix of finite float64 values (a batch of input points)."""
+
+    rows: int
+    cols: int
+    values: np.ndarray
+
+    def as_array(self) -> np.ndarray:
+        return np.asarray(self.values).reshape(self.rows, self.cols)
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return (self.rows, self.cols) == (other.rows, other.cols) and \
+            _bits(self.values) == _bits(other.values)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Prediction:
+    """Predictive mean and variance of ``outputs`` quantities at ``rows`` points, row-major."""
+
+    rows: int
+    outputs: int
+    mean: np.ndarray
+    variance: np.ndarray
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return (self.rows, self.outputs) == (other.rows, other.outputs) and \
+            _bits(self.mean) == _bits(other.mean) and _bits(self.variance) == _bits(other.variance)
+
+
 @dataclass(frozen=True, slots=True)
 class Hello:
     """A participant announcing itself to the orchestrator."""
@@ -181,6 +217,8 @@ PAYLOAD_TYPES: dict[str, type] = {
         JointCommand,
         Wrench,
         NamedVector,
+        Matrix,
+        Prediction,
         Hello,
         Configure,
         Grant,

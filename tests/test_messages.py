@@ -28,7 +28,9 @@ from messages import (
     Hello,
     JointCommand,
     JointState,
+    Matrix,
     NamedVector,
+    Prediction,
     Probe,
     Status,
     StepDone,
@@ -94,11 +96,26 @@ def named_vectors(draw: st.DrawFn) -> NamedVector:
     return NamedVector(names, values)
 
 
+@st.composite
+def matrices(draw: st.DrawFn) -> Matrix:
+    rows, cols = draw(st.integers(0, 4)), draw(st.integers(1, 4))
+    return Matrix(rows, cols, draw(finite_array(rows * cols, rows * cols)))
+
+
+@st.composite
+def predictions(draw: st.DrawFn) -> Prediction:
+    rows, outputs = draw(st.integers(0, 4)), draw(st.integers(1, 3))
+    n = rows * outputs
+    return Prediction(rows, outputs, draw(finite_array(n, n)), draw(finite_array(n, n)))
+
+
 MESSAGES: dict[type, st.SearchStrategy] = {
     JointState: joint_states(),
     JointCommand: st.builds(JointCommand, st.sampled_from(["torque", "voltage"]), any_array(1, 8)),
     Wrench: st.builds(Wrench, name_text, finite_array(3, 3), finite_array(3, 3)),
     NamedVector: named_vectors(),
+    Matrix: matrices(),
+    Prediction: predictions(),
     Hello: st.builds(
         Hello,
         text,
@@ -752,3 +769,23 @@ def test_json_schema_has_each_field(cls: type) -> None:
 def test_to_jsonable_matches_json_schema(msg: object) -> None:
     jsonschema = pytest.importorskip("jsonschema")
     jsonschema.Draft202012Validator(json_schema(type(msg))).validate(to_jsonable(msg))
+
+
+def test_matrix_shape_and_finiteness_are_checked_naming_the_field():
+    good = msgpack.unpackb(encode(Matrix(2, 2, array([1, 2, 3, 4])), run="r", src="s"),
+                           raw=False)
+    short = dict(good, b=dict(good["b"], rows=3))
+    with pytest.raises(DecodeError) as info:
+        decode(msgpack.packb(short, use_bin_type=True))
+    assert info.value.field == "body.values" and "rows x cols" in info.value.reason
+    with pytest.raises(DecodeError) as info:
+        decode(encode(Matrix(1, 2, array([1.0, float("nan")])), run="r", src="s"))
+    assert info.value.field == "body.values"
+    assert decode(encode(Matrix(2, 2, array([1, 2, 3, 4])), run="r", src="s")).body \
+        .as_array().tolist() == [[1, 2], [3, 4]]
+
+
+def test_prediction_lengths_must_match_rows_times_outputs():
+    with pytest.raises(DecodeError) as info:
+        decode(encode(Prediction(2, 1, array([1.0, 2.0]), array([0.1])), run="r", src="s"))
+    assert info.value.field == "body.variance"

@@ -59,6 +59,12 @@ def _print_summary(summary: dict, folder: Path) -> None:
         if "error_rms_n" in m:
             line += f", error vs target RMS {m['error_rms_n']:.1f} N"
         print(line)
+    for name, m in summary.get("metrics", {}).get("prediction", {}).items():
+        if m.get("predicted_steps"):
+            rmse = ", ".join(f"{v:.3g}" for v in m["rmse_rad"])
+            guess = ", ".join(f"{v:.3g}" for v in m["constant_velocity_rmse_rad"])
+            print(f"  {name}: one-step prediction RMSE [{rmse}] rad over "
+                  f"{m['predicted_steps']} steps (constant-velocity guess [{guess}])")
     print(f"  run folder: {folder}")
 
 
@@ -93,6 +99,68 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     if summary.get("realtime"):
         print(f"  realtime: {summary['realtime']}")
     return 0 if summary.get("status") == "completed" else 1
+
+
+def _cmd_gp_compare(args: argparse.Namespace) -> int:
+    from services.gp.compare import compare, format_table
+
+    png = Path(args.png) if args.png else None
+    result = compare(args.seed, png)
+    print(json.dumps(result, indent=2, default=str) if args.json else format_table(result))
+    if png is not None and not args.json:
+        print(f"predictive bands: {png}")
+    return 0
+
+
+def _cmd_gp_train(args: argparse.Namespace) -> int:
+    from services.gp.forward import ForwardModel
+    from services.gp.store import save_model
+
+    run = Path(args.run)
+    if not (run / "recording.mcap").exists() and not run.is_file():
+        print(f"error: {run} is not a run folder (no recording.mcap)", file=sys.stderr)
+        return 2
+    try:
+        model = ForwardModel.from_recording(run, state=args.state, command=args.command,
+                                            command_delay=args.command_delay,
+                                            experts=args.experts, seed=args.seed)
+    except (KeyError, ValueError) as err:
+        print(f"error: cannot train from {run}: {err}", file=sys.stderr)
+        return 2
+    path = save_model(args.out, model)
+    print(f"forward model of {model.n_joints} joints written to {path}")
+    return 0
+
+
+def _cmd_bench_gp(args: argparse.Namespace) -> int:
+    from services.gp.bench import bench_gp
+
+    result = bench_gp(train_points=args.train_points)
+    print(json.dumps(result, indent=2, default=str) if args.json else "\n".join(
+        f"  {key}: {value}" for key, value in result.items()))
+    return 0
+
+
+def _cmd_fmu_build(args: argparse.Namespace) -> int:
+    from services.fmu.build import build_fmu
+
+    try:
+        path = build_fmu(Path(args.out) if args.out else None, force=args.force)
+    except (OSError, RuntimeError) as err:
+        print(f"error: building the motor FMU failed: {err}", file=sys.stderr)
+        return 1
+    print(f"built {path}")
+    return 0
+
+
+def _cmd_bench_fmu(args: argparse.Namespace) -> int:
+    from services.fmu.bench import bench_fmu
+
+    logging.getLogger("cosim").setLevel(logging.WARNING)
+    result = bench_fmu(quick=args.quick)
+    print(json.dumps(result, indent=2, default=str) if args.json else "\n".join(
+        f"  {key}: {value}" for key, value in result.items()))
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -156,6 +224,43 @@ def build_parser() -> argparse.ArgumentParser:
     lockstep.add_argument("--steps", type=int, default=5000)
     lockstep.add_argument("--quick", action="store_true", help="fewer steps")
     lockstep.set_defaults(func=_cmd_bench)
+    bench_gp = bench_sub.add_parser("gp", help="GP prediction, online update and training")
+    bench_gp.add_argument("--json", action="store_true")
+    bench_gp.add_argument("--train-points", type=int, default=1000,
+                          help="points per expert in the training benchmark (10 experts)")
+    bench_gp.set_defaults(func=_cmd_bench_gp)
+
+    bench_fmu = bench_sub.add_parser("fmu", help="FMU step cost and the coupled motor-arm "
+                                     "loop, in-process and distributed")
+    bench_fmu.add_argument("--json", action="store_true")
+    bench_fmu.add_argument("--quick", action="store_true")
+    bench_fmu.set_defaults(func=_cmd_bench_fmu)
+
+    fmu = sub.add_parser("fmu", help="the project's actuator FMU")
+    fmu_sub = fmu.add_subparsers(dest="fmu", required=True)
+    fmu_build = fmu_sub.add_parser("build", help="compile the DC-motor FMU from source")
+    fmu_build.add_argument("--out", help="folder for the .fmu (default: the build cache)")
+    fmu_build.add_argument("--force", action="store_true", help="rebuild even if cached")
+    fmu_build.set_defaults(func=_cmd_fmu_build)
+
+    gp = sub.add_parser("gp", help="Gaussian-process model learning")
+    gp_sub = gp.add_subparsers(dest="gp", required=True)
+    gp_compare = gp_sub.add_parser("compare", help="NLL of the full GP and four fusions "
+                                   "(EIMC paper, Table 3) on a 1-D benchmark")
+    gp_compare.add_argument("--seed", type=int, default=0)
+    gp_compare.add_argument("--png", default="gp_fusion.png", help="figure of the bands")
+    gp_compare.add_argument("--json", action="store_true")
+    gp_compare.set_defaults(func=_cmd_gp_compare)
+    gp_train = gp_sub.add_parser("train", help="train a forward model from a run folder")
+    gp_train.add_argument("run", help="run folder with recording.mcap")
+    gp_train.add_argument("--out", required=True, help="model file to write (.npz)")
+    gp_train.add_argument("--experts", type=int, default=5)
+    gp_train.add_argument("--seed", type=int, default=0)
+    gp_train.add_argument("--state", default="plant.state", help="state channel")
+    gp_train.add_argument("--command", default="controller.command", help="command channel")
+    gp_train.add_argument("--command-delay", type=int, default=0,
+                          help="steps between a command and the state it acts on")
+    gp_train.set_defaults(func=_cmd_gp_train)
     return parser
 
 

@@ -123,3 +123,45 @@ def force_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
                 entry["error_rms_n"] = float(np.sqrt(np.mean(error**2)))
             out[name] = entry
     return out
+
+
+def prediction_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:
+    """One-step prediction error of every participant that publishes ``prediction``
+    (q_next[j], var[j]) from a ``state`` input: against the state that actually followed,
+    next to the error of the constant-velocity guess q + q̇·dt as a yardstick."""
+    out: dict[str, Any] = {}
+    for name, part in exp.participants.items():
+        if "prediction" not in part.ports.outputs or "state" not in part.ports.inputs:
+            continue
+        link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
+        pred, seen = channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state")
+        actual = channels.get(link.key) if link else None
+        if pred is None or seen is None or actual is None:
+            continue
+        names = list(pred["names"][0])
+        n = sum(1 for x in names if x.startswith("q_next["))
+        values = pred["values"]
+        source = dict(zip(seen.k.tolist(), seen["values"][:, 0].astype(int).tolist(),
+                          strict=True))
+        row_of = {int(k): i for i, k in enumerate(actual.k)}
+        errors, guess_errors, stds = [], [], []
+        for i, k in enumerate(pred.k.tolist()):
+            s = source.get(k, -1)
+            if s < 0 or s + 1 not in row_of or not np.all(np.isfinite(values[i])):
+                continue
+            now, after = row_of[s], row_of[s + 1]
+            errors.append(values[i, :n] - actual["q"][after])
+            guess = actual["q"][now] + actual["dq"][now] * exp.dt
+            guess_errors.append(guess - actual["q"][after])
+            stds.append(np.sqrt(np.maximum(values[i, n:2 * n], 0.0)))
+        if not errors:
+            out[name] = {"predicted_steps": 0}
+            continue
+        errors, guess_errors = np.array(errors), np.array(guess_errors)
+        out[name] = {
+            "predicted_steps": len(errors),
+            "rmse_rad": np.sqrt(np.mean(errors**2, axis=0)).tolist(),
+            "constant_velocity_rmse_rad": np.sqrt(np.mean(guess_errors**2, axis=0)).tolist(),
+            "mean_predicted_std_rad": np.mean(stds, axis=0).tolist(),
+        }
+    return out

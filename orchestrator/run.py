@@ -16,7 +16,12 @@ from typing import Any
 
 from orchestrator import inprocess
 from orchestrator.config import Experiment, to_toml
-from orchestrator.metrics import force_metrics, plot_tracking, tracking_metrics
+from orchestrator.metrics import (
+    force_metrics,
+    plot_tracking,
+    prediction_metrics,
+    tracking_metrics,
+)
 from orchestrator.outcome import RunOutcome
 from orchestrator.recording import RecordingWriter, load_recording
 
@@ -185,6 +190,9 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
             forces = force_metrics(channels)
             if forces:
                 metrics["force"] = forces
+            predictions = prediction_metrics(exp, channels)
+            if predictions:
+                metrics["prediction"] = predictions
             if exp.recording.plot and plot_tracking(exp, channels, folder.plot):
                 summary["plot"] = folder.plot.name
         except Exception as err:  # metrics must never cost the user the run folder

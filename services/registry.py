@@ -51,6 +51,8 @@ _KIND_MODULES: dict[str, str] = {
     "mujoco": "services.plant_mujoco.kind",
     "controller": "services.controllers.kind",
     "human": "services.human.kind",
+    "gp": "services.gp.kind",
+    "fmu": "services.fmu.kind",
 }
 
 

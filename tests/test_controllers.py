@@ -193,8 +193,28 @@ def test_desired_output_carries_commanded_torque(circle, exact):
 
 
 def test_laws_registry_and_gain_validation(exact):
-    assert LAWS == {"pd": PDGravity, "computed_torque": ComputedTorque}
+    assert {name: LAWS[name] for name in ("pd", "computed_torque")} == {
+        "pd": PDGravity, "computed_torque": ComputedTorque}
+    assert {name for name, law in LAWS.items()
+            if getattr(law, "command_mode", "torque") == "voltage"} == {
+        "pd_voltage", "computed_torque_voltage"}
     with pytest.raises(ValueError, match="kp needs 2"):
         PDGravity([1.0, 2.0, 3.0], 1.0, exact)
     with pytest.raises(ValueError, match="kd must be finite and >= 0"):
         ComputedTorque(1.0, -1.0, exact)
+
+
+def test_voltage_law_maps_its_torque_through_the_steady_state_motor_model(exact):
+    from services.controllers.laws import MotorVoltageModel, PDGravityVoltage
+
+    motor = MotorVoltageModel(0.573, 0.0404, 0.0404, 160.0, 0.75, 24.0, [0.0, 0.0], 2)
+    law = PDGravityVoltage(400.0, 60.0, exact, motor=motor)
+    q, dq = np.array([0.1, 1.2]), np.array([0.3, -0.2])
+    q_des, dq_des, zero = np.array([0.15, 1.1]), np.array([0.0, 0.1]), np.zeros(2)
+    volts = law.compute(q, dq, q_des, dq_des, zero)
+    tau = PDGravity(400.0, 60.0, exact).compute(q, dq, q_des, dq_des, zero)
+    np.testing.assert_allclose(law.last_torque, tau, rtol=1e-12)
+    # V = R / (K_t N eta) tau + K_b N dq
+    expected = 0.573 / (0.0404 * 160.0 * 0.75) * tau + 0.0404 * 160.0 * dq
+    np.testing.assert_allclose(volts, np.clip(expected, -24.0, 24.0), rtol=1e-12)
+    assert np.abs(expected).max() < 24.0  # the check above did not only test the clip

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from services.controllers.dynamics import ArmDynamics
-from services.controllers.laws import LAWS
+from services.controllers.laws import LAWS, MotorVoltageModel
 from services.controllers.service import ControllerParticipant
 from services.controllers.trajectories import PLANES, JointSinusoid, SampledTrajectory, TaskCircle
 from services.plant_mujoco.kind import read_model, read_vector
@@ -50,6 +50,25 @@ class ControllerParams:
     mass_error: float
     ee_site: str
     trajectory: SinusoidParams | CircleParams | None
+    motor: MotorParams | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class MotorParams:
+    """The motor model a voltage law maps torque through (see laws.MotorVoltageModel).
+
+    Defaults: maxon EC 45 flat 70 W, 24 V winding (R 0.573 Ω, K_t 40.4 mN·m/A, rotor
+    181 g·cm²; maxon catalogue data sheet) behind a 160:1, 75 % gearhead, the sizing of the
+    built-in dc_motor FMU (plant_fmu/); armature = η J_m N² = 0.3475 kg·m².
+    """
+
+    resistance: float = 0.573
+    torque_constant: float = 0.0404
+    back_emf_constant: float = 0.0404
+    gear_ratio: float = 160.0
+    efficiency: float = 0.75
+    voltage_limit: float = 24.0
+    armature: tuple[float, ...] = ()
 
 
 def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
@@ -74,6 +93,13 @@ def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
     for key, gains in (("kp", kp), ("kd", kd)):
         if any(g < 0.0 for g in gains):
             reader.problems.add(join(reader.path, key), f"gains must be >= 0, got {list(gains)}")
+    motor = None
+    if getattr(law_class, "command_mode", "torque") == "voltage":
+        motor = _parse_motor(reader.table_of("motor", {}), n)
+    elif reader.has("motor"):
+        reader.raw("motor")
+        reader.problems.add(join(reader.path, "motor"),
+                            f"only voltage laws ({', '.join(_voltage_laws())}) use a motor model")
     trajectory = None
     if not reader.has("trajectory"):
         reader.table_of("trajectory")  # records "required key is missing"
@@ -87,7 +113,29 @@ def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
         mass_error=mass_error,
         ee_site=ee_site,
         trajectory=trajectory,
+        motor=motor,
     )
+
+
+def _voltage_laws() -> list[str]:
+    return [name for name, cls in LAWS.items() if getattr(cls, "command_mode", "") == "voltage"]
+
+
+def _parse_motor(table: TableReader, n: int | None) -> MotorParams:
+    defaults = MotorParams()
+    numbers = {}
+    for key in ("resistance", "torque_constant", "back_emf_constant", "gear_ratio",
+                "voltage_limit"):
+        numbers[key] = table.number(key, getattr(defaults, key), exclusive_minimum=0.0)
+    numbers["efficiency"] = table.number("efficiency", defaults.efficiency,
+                                         exclusive_minimum=0.0, maximum=1.0)
+    default_armature = (numbers["efficiency"] * 181e-7 * numbers["gear_ratio"] ** 2
+                        if isinstance(numbers["gear_ratio"], float) else 0.0)
+    armature = read_vector(table, "armature", default_armature, n)
+    if any(a < 0.0 for a in armature):
+        table.problems.add(join(table.path, "armature"), f"must be >= 0, got {list(armature)}")
+    table.done()
+    return MotorParams(armature=armature, **numbers)
 
 
 def _parse_trajectory(
@@ -191,13 +239,22 @@ def build(params: ControllerParams, ctx: BuildContext) -> ControllerParticipant:
     if params.trajectory is None:
         raise ValueError(f"{ctx.name}: no trajectory (parse reported this)")
     dynamics = ArmDynamics(params.model_path, params.mass_error, params.ee_site)
-    law = LAWS[params.law](params.kp, params.kd, dynamics)
+    law_class = LAWS[params.law]
+    if params.motor is not None:
+        m = params.motor
+        motor = MotorVoltageModel(m.resistance, m.torque_constant, m.back_emf_constant,
+                                  m.gear_ratio, m.efficiency, m.voltage_limit, m.armature,
+                                  dynamics.nv)
+        law = law_class(params.kp, params.kd, dynamics, motor=motor)
+    else:
+        law = law_class(params.kp, params.kd, dynamics)
     return ControllerParticipant(law, build_trajectory(params.trajectory, ctx, dynamics))
 
 
 KIND = Kind(
     name="controller",
-    summary="joint-space control law (pd, computed_torque) tracking a sinusoid or a task circle",
+    summary="joint-space control law (pd, computed_torque, and their _voltage variants) "
+    "tracking a sinusoid or a task circle",
     parse=parse,
     ports=ports,
     build=build,

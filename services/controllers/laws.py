@@ -85,6 +85,94 @@ class ComputedTorque:
         return self.dynamics.inverse_dynamics(q, dq, reference)
 
 
+
+
+class MotorVoltageModel:
+    """Steady-state voltage of a geared DC motor for a joint torque and speed, per joint.
+
+    V = R / (K_t N η) · τ + K_b N · q̇ (then clipped to ±V_max): the armature equation
+    L di/dt = V − R i − K_b ω_m of the voltage-based motor model in Pi, "Adaptive Time Delay
+    Impedance Control of Robot Manipulator via Voltage-Based Motor Control", Appl. Sci. 15
+    (2025) 10101, section 2.1, with di/dt = 0 (L/R is well below the control period),
+    τ = η N K_t i at the joint and ω_m = N q̇. ``armature`` (η J_m N², the rotor inertia seen
+    at the joint) is fed forward with the desired acceleration, because a torque law built
+    on the link model alone does not know the rotor is there.
+    """
+
+    def __init__(self, resistance, torque_constant, back_emf_constant, gear_ratio, efficiency,
+                 voltage_limit, armature, n: int) -> None:
+        values = {"resistance": resistance, "torque_constant": torque_constant,
+                  "back_emf_constant": back_emf_constant, "gear_ratio": gear_ratio,
+                  "efficiency": efficiency, "voltage_limit": voltage_limit}
+        for name, value in values.items():
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if efficiency > 1.0:
+            raise ValueError(f"efficiency must be <= 1, got {efficiency!r}")
+        self.gain = resistance / (torque_constant * gear_ratio * efficiency)  # V per N·m
+        self.emf = back_emf_constant * gear_ratio  # V per rad/s at the joint
+        self.voltage_limit = float(voltage_limit)
+        self.armature = gain_vector("armature", armature, n)
+
+    def voltage(self, tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        v = self.gain * tau + self.emf * dq
+        return np.clip(v, -self.voltage_limit, self.voltage_limit, out=v)
+
+
+class VoltageLaw:
+    """A torque law whose torque is turned into motor voltages (JointCommand mode "voltage").
+
+    ``compute`` returns the voltages; ``last_torque`` keeps the joint torque they stand for
+    (what the controller reports as desired.tau).
+    """
+
+    command_mode = "voltage"
+    torque_law: type = PDGravity
+
+    def __init__(self, kp, kd, dynamics: ArmDynamics, motor: MotorVoltageModel) -> None:
+        self.inner = self.torque_law(kp, kd, dynamics)
+        self.kp, self.kd = self.inner.kp, self.inner.kd
+        self.motor = motor
+        self.last_torque = np.zeros(dynamics.nv)
+
+    # The acceleration the rotor inertia is fed forward with: the desired one for PD, the
+    # law's own reference acceleration for computed torque (so the rotor joins M(q)).
+    reference_acceleration = False
+
+    def compute(self, q, dq, q_des, dq_des, ddq_des) -> np.ndarray:
+        tau = self.inner.compute(q, dq, q_des, dq_des, ddq_des)
+        if self.reference_acceleration:
+            accel = ddq_des + self.kd * (dq_des - dq) + self.kp * (q_des - q)
+        else:
+            accel = ddq_des
+        tau += self.motor.armature * accel
+        self.last_torque = tau
+        return self.motor.voltage(tau.copy(), dq)
+
+
+class PDGravityVoltage(VoltageLaw):
+    """PD + gravity compensation (PDGravity) mapped to motor voltages."""
+
+    torque_law = PDGravity
+    default_kp = PDGravity.default_kp
+    default_kd = PDGravity.default_kd
+
+
+class ComputedTorqueVoltage(VoltageLaw):
+    """Computed torque (ComputedTorque) mapped to motor voltages."""
+
+    torque_law = ComputedTorque
+    reference_acceleration = True
+    default_kp = ComputedTorque.default_kp
+    default_kd = ComputedTorque.default_kd
+
+
 # Laws by the name an experiment file uses; a new law is a class with the same constructor
-# (kp, kd, dynamics), default_kp/default_kd and compute(), added here.
-LAWS: dict[str, type] = {"pd": PDGravity, "computed_torque": ComputedTorque}
+# (kp, kd, dynamics), default_kp/default_kd and compute(), added here. A law with
+# command_mode = "voltage" also takes motor=MotorVoltageModel (the controller's [motor]).
+LAWS: dict[str, type] = {
+    "pd": PDGravity,
+    "computed_torque": ComputedTorque,
+    "pd_voltage": PDGravityVoltage,
+    "computed_torque_voltage": ComputedTorqueVoltage,
+}

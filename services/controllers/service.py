@@ -28,9 +28,10 @@ class ControlLaw(Protocol):
 class ControllerParticipant(Participant):
     """Feedthrough participant: state of step k in, torque command of step k out.
 
-    Outputs ``command`` (JointCommand, mode "torque") and ``desired`` (JointState with
-    q = q_des, dq = dq_des, tau = the commanded torque, ee_pos = ee_des) so a recording has
-    the reference next to the measurement. Before any state is visible, and when a state of
+    Outputs ``command`` (JointCommand, mode "torque", or "voltage" for a voltage law) and
+    ``desired`` (JointState with q = q_des, dq = dq_des, tau = the commanded joint torque
+    (for a voltage law: the torque the voltages stand for), ee_pos = ee_des) so a recording
+    has the reference next to the measurement. Before any state is visible, and when a state of
     the wrong size arrives, it commands zero torque and counts the step; the plant's own
     checks then see a well-formed zero command rather than garbage.
     """
@@ -41,6 +42,8 @@ class ControllerParticipant(Participant):
 
     def __init__(self, law: ControlLaw, trajectory: SampledTrajectory) -> None:
         self.law = law
+        # "voltage" for laws that map their torque through a motor model (laws.VoltageLaw)
+        self.mode = getattr(law, "command_mode", "torque")
         self.trajectory = trajectory
         n = trajectory.q_des.shape[1]
         self._shape = (n,)
@@ -62,11 +65,22 @@ class ControllerParticipant(Participant):
             self.bad_states += 1
             tau = self._zero
         else:
-            tau = self.law.compute(state.q, state.dq, q_des, dq_des, ddq_des)
-            # The same array goes out twice (command and desired): nobody may edit it.
+            u = self.law.compute(state.q, state.dq, q_des, dq_des, ddq_des)
+            # The same array may go out twice (command and desired): nobody may edit it.
+            u.setflags(write=False)
+            if self.mode == "torque":
+                return {
+                    "command": JointCommand("torque", u),
+                    "desired": JointState(q_des, dq_des, u, ee_des),
+                }
+            tau = self.law.last_torque
             tau.setflags(write=False)
+            return {
+                "command": JointCommand(self.mode, u),
+                "desired": JointState(q_des, dq_des, tau, ee_des),
+            }
         return {
-            "command": JointCommand("torque", tau),
+            "command": JointCommand(self.mode, tau),
             "desired": JointState(q_des, dq_des, tau, ee_des),
         }
 

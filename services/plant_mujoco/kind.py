@@ -69,6 +69,7 @@ class MujocoParams:
     ee_site: str
     on_bad_command: str
     substeps: int
+    armature: tuple[float, ...] | None = None  # None: the model's own joint armature
 
 
 def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
@@ -100,6 +101,12 @@ def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
         )
     on_bad_command = reader.string("on_bad_command", "zero", choices=BAD_COMMAND_POLICIES)
     substeps = reader.integer("substeps", 1, minimum=1)
+    armature = None
+    if reader.has("armature"):
+        armature = read_vector(reader, "armature", 0.0, nv)
+        if any(v < 0.0 for v in armature):
+            reader.problems.add(join(reader.path, "armature"),
+                                f"every entry must be >= 0 kg·m², got {list(armature)}")
     return MujocoParams(
         model_path=path,
         torque_limit=tuple(torque_limit),
@@ -108,6 +115,7 @@ def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
         ee_site=ee_site,
         on_bad_command=on_bad_command,
         substeps=substeps,
+        armature=armature,
     )
 
 
@@ -147,6 +155,7 @@ def build(params: MujocoParams, ctx: BuildContext) -> MujocoPlant:
         ee_site=params.ee_site,
         on_bad_command=params.on_bad_command,
         substeps=params.substeps,
+        armature=params.armature,
     )
 
 

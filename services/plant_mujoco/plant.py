@@ -80,6 +80,7 @@ class MujocoPlant(Participant):
         ee_site: str = "ee",
         on_bad_command: str = "zero",
         substeps: int = 1,
+        armature: Sequence[float] | None = None,
     ) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
@@ -113,6 +114,13 @@ class MujocoPlant(Participant):
                 f"no site {ee_site!r} in {self.model_path}; sites: "
                 f"{', '.join(self._sites) or '(none)'}"
             )
+        if armature is not None:
+            # Rotor inertia seen through a gearbox (eta J_m N^2, from an actuator FMU that
+            # imposes the joint speed on its motor): it belongs in the mass matrix.
+            values = _vector("armature", armature, model.nv)
+            if any(v < 0.0 for v in values):
+                raise ValueError(f"armature entries must be >= 0, got {values}")
+            model.dof_armature[:] = values
         model.opt.timestep = dt / substeps
         self.dt = float(dt)
         self.substeps = substeps

@@ -1,0 +1,129 @@
+"""The GP service as a participant: deterministic through Zenoh, queryable, trainable from a run."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_faults import LineWatcher, finished
+from test_lockstep import same_values
+
+import messages
+from orchestrator.config import load_experiment, load_experiment_text
+from orchestrator.recording import load_recording
+from orchestrator.run import execute
+from services.runtime import bus
+from services.runtime.params import ExperimentError
+
+ROOT = Path(__file__).resolve().parent.parent
+SMALL = ["duration=0.8", "participants.gp.warmup_steps=150", "participants.gp.experts=2",
+         "participants.gp.capacity=90", "participants.gp.fit_maxiter=15"]
+
+
+def run(tmp_path, label, *, in_process=False, overrides=()):
+    exp = load_experiment(ROOT / "experiments" / "gp_online.toml", overrides=[*SMALL, *overrides])
+    code, folder, summary = execute(exp, tmp_path / label, in_process=in_process, quiet=True)
+    assert code == 0, summary["reason"]
+    return load_recording(folder.path), summary
+
+
+def test_same_seed_gives_identical_predictions_in_process_and_through_zenoh(tmp_path):
+    first, summary = run(tmp_path, "a")
+    second, _ = run(tmp_path, "b")
+    local, _ = run(tmp_path, "c", in_process=True)
+    same_values(first, second)
+    same_values(first, local)
+    values = first["gp.prediction"]["values"]
+    assert np.isnan(values[:150]).all()            # warm-up: no model, no prediction
+    assert np.isfinite(values[200:]).all()          # then a prediction every step
+    gp = summary["participants"]["gp"]
+    assert gp["model_ready"] == 1 and gp["updates"] > 0
+    prediction = summary["metrics"]["prediction"]["gp"]
+    assert prediction["predicted_steps"] > 500
+    # the learnt model predicts the next joint angle to well under a degree
+    assert max(prediction["rmse_rad"]) < 0.01
+
+
+def test_a_different_seed_partitions_the_experts_differently(tmp_path):
+    base, _ = run(tmp_path, "s4", in_process=True)
+    other, _ = run(tmp_path, "s5", in_process=True, overrides=["seed=5"])
+    a, b = base["gp.prediction"]["values"][200:], other["gp.prediction"]["values"][200:]
+    assert not np.array_equal(a, b)
+
+
+def test_predict_and_snapshot_queries_over_zenoh_and_a_malformed_query(tmp_path, cli):
+    from services.gp.store import loads
+
+    overrides = [*SMALL, "duration=4.0", "mode=realtime"]
+    args = ["run", str(ROOT / "experiments" / "gp_online.toml"), "--out", str(tmp_path / "q")]
+    for item in overrides:
+        args += ["--set", item]
+    proc = cli.start(*args)
+    watcher = LineWatcher(proc.stderr)
+    _, match = watcher.wait_for(r"run (\S+): orchestrator on (tcp/\S+)")
+    keys = bus.Keys(match.group(1))
+    watcher.wait_for(r"^step (\d{4,})/4000")  # well past the 150-step warm-up
+    session = bus.open_session([], [match.group(2)])
+    try:
+        rows = np.array([[0.2, 0.5, 0.0, 0.0, 1.0, -1.0], [0.3, 0.6, 0.1, 0.0, 2.0, 0.5]])
+        request = messages.encode(messages.Matrix(2, 6, messages.array(rows.ravel())),
+                                  run="client", src="test")
+        replies = _ask(session, keys.query("gp", "predict"), request)
+        reply = messages.decode_as(replies[0].ok.payload.to_bytes(), messages.Prediction).body
+        assert (reply.rows, reply.outputs) == (2, 2)
+        assert np.isfinite(reply.mean).all() and (reply.variance >= 0).all()
+        bad = _ask(session, keys.query("gp", "predict"), b"\x00 not a message")
+        assert bad[0].err is not None
+        text = bad[0].err.payload.to_string()
+        assert "gp/predict" in text and "DecodeError" in text
+        wrong = messages.encode(messages.Matrix(1, 3, messages.array([1.0, 2.0, 3.0])),
+                                run="client", src="test")
+        assert "6 values" in _ask(session, keys.query("gp", "predict"), wrong)[0] \
+            .err.payload.to_string()
+        snapshot = _ask(session, keys.query("gp", "snapshot"), b"")
+        model = loads(snapshot[0].ok.payload.to_bytes())
+        assert model.n_joints == 2
+    finally:
+        session.close()
+    assert finished(proc, timeout=60) == 0, watcher.text()
+    summary = json.loads((tmp_path / "q" / "summary.json").read_text())
+    assert summary["participants"]["gp"]["query_errors"] == 2
+
+
+def _ask(session, key, payload):
+    """A query, retried until the route to the queryable is known (no reply at all)."""
+    done = threading.Event()
+    for _ in range(50):
+        replies = list(session.get(key, payload=payload, timeout=2.0))
+        if replies:
+            return replies
+        done.wait(0.05)  # the peer link may still be coming up
+    raise AssertionError(f"no reply on {key}")
+
+
+def test_service_trained_from_a_recorded_run_predicts_from_step_zero(tmp_path):
+    recorded, _ = run(tmp_path, "rec", in_process=True, overrides=["duration=0.6"])
+    text = (ROOT / "experiments" / "gp_online.toml").read_text()
+    exp = load_experiment_text(text, base_dir=tmp_path, source="trained.toml",
+                               overrides=[*SMALL, "participants.gp.train_from=rec",
+                                          "participants.gp.learn=false"])
+    code, folder, summary = execute(exp, tmp_path / "trained", in_process=True, quiet=True)
+    assert code == 0, summary["reason"]
+    values = load_recording(folder.path)["gp.prediction"]["values"]
+    assert np.isfinite(values[1:]).all()
+    assert summary["participants"]["gp"]["updates"] == 0
+
+
+def test_bad_gp_parameters_name_their_keys(tmp_path):
+    text = (ROOT / "experiments" / "gp_online.toml").read_text()
+    with pytest.raises(ExperimentError) as info:
+        load_experiment_text(text, base_dir=tmp_path, source="bad.toml", overrides=[
+            "participants.gp.model=missing.npz", "participants.gp.train_from=nowhere",
+            "participants.gp.fusion=mean"])
+    found = [str(p) for p in info.value.problems]
+    assert any(p.startswith("participants.gp.model:") and "does not exist" in p for p in found)
+    assert any(p.startswith("participants.gp.train_from:") and "not both" in p for p in found)
+    assert any(p.startswith("participants.gp.fusion:") and "rbcm" in p for p in found)

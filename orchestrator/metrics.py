@@ -1,4 +1,4 @@
-"""Metrics of a run from its recording: tracking error per controller, contact forces, figures."""
+"""Metrics of a run from its recording: tracking error, contact forces and torques, figures."""
 
 from __future__ import annotations
 
@@ -123,6 +123,88 @@ def force_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
                 entry["error_rms_n"] = float(np.sqrt(np.mean(error**2)))
             out[name] = entry
     return out
+
+
+TORQUE_SUFFIX = "_torque_nm"
+
+
+def torque_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
+    """Torque statistics (N·m) of every NamedVector entry named ``*_torque_nm`` (the cuff's
+    interaction torques and the elastic modules' readings of a leg): mean, RMS and max |τ|
+    per entry, keyed by channel and then by the entry's name without the suffix."""
+    out: dict[str, Any] = {}
+    for name, channel in sorted(channels.items()):
+        if len(channel) == 0 or channel.type != "NamedVector":
+            continue
+        names = list(channel["names"][0])
+        entries = {}
+        for i, entry in enumerate(names):
+            if entry.endswith(TORQUE_SUFFIX):
+                torque = channel["values"][:, i]
+                entries[entry[: -len(TORQUE_SUFFIX)]] = {
+                    "mean_nm": float(np.mean(torque)),
+                    "rms_nm": float(np.sqrt(np.mean(torque**2))),
+                    "max_abs_nm": float(np.max(np.abs(torque))),
+                }
+        if entries:
+            out[name] = {"samples": len(channel), **entries}
+    return out
+
+
+def _force_panels(channels: dict[str, Channel]) -> list[tuple[str, str, np.ndarray,
+                                                              list[tuple[str, np.ndarray]]]]:
+    """(channel, unit, k, [(label, series)]) for each channel force_metrics or torque_metrics
+    reads; an entry ``target_X`` of a NamedVector is drawn as the target of its entry X."""
+    panels = []
+    for name, channel in sorted(channels.items()):
+        if len(channel) == 0:
+            continue
+        if channel.type == "Wrench":
+            panels.append((name, "N", channel.k,
+                           [("|force|", np.linalg.norm(channel["force"], axis=1))]))
+            continue
+        if channel.type != "NamedVector":
+            continue
+        names = list(channel["names"][0])
+        unit = "N" if "force_n" in names else "N·m"
+        shown = [x for x in names if x == "force_n" or x.endswith(TORQUE_SUFFIX)]
+        if shown:
+            panels.append((name, unit, channel.k,
+                           [(x, channel["values"][:, names.index(x)]) for x in shown]))
+    return panels
+
+
+def plot_forces(exp: Experiment, channels: dict[str, Channel], path: Path) -> bool:
+    """Force and torque channels over time, each entry next to its target where the channel
+    carries one (``target_force_n``); False when the run has no such channel."""
+    panels = _force_panels(channels)
+    if not panels:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels)), squeeze=False,
+                             constrained_layout=True)
+    for ax, (name, unit, k, series) in zip(axes[:, 0], panels, strict=True):
+        channel = channels[name]
+        names = list(channel["names"][0]) if channel.type == "NamedVector" else []
+        for label, values in series:
+            (line,) = ax.plot(k * exp.dt, values, label=label)
+            if f"target_{label}" in names:
+                target = channel["values"][:, names.index(f"target_{label}")]
+                ax.plot(k * exp.dt, target, "--", color=line.get_color(),
+                        label=f"target {label}")
+        ax.axhline(0.0, color="0.6", linewidth=0.6)
+        ax.set_title(name, fontsize=9)
+        ax.set_ylabel(unit)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[0, 0].set_title(f"{exp.name}: {panels[0][0]}", fontsize=9)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
 
 
 def prediction_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:

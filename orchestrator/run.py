@@ -18,8 +18,10 @@ from orchestrator import inprocess
 from orchestrator.config import Experiment, to_toml
 from orchestrator.metrics import (
     force_metrics,
+    plot_forces,
     plot_tracking,
     prediction_metrics,
+    torque_metrics,
     tracking_metrics,
 )
 from orchestrator.outcome import RunOutcome
@@ -77,6 +79,10 @@ class RunFolder:
     @property
     def plot(self) -> Path:
         return self.path / "tracking.png"
+
+    @property
+    def force_plot(self) -> Path:
+        return self.path / "forces.png"
 
 
 def resolved_toml(exp: Experiment, run_id: str, mode: str) -> str:
@@ -190,11 +196,16 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
             forces = force_metrics(channels)
             if forces:
                 metrics["force"] = forces
+            torques = torque_metrics(channels)
+            if torques:
+                metrics["torque"] = torques
             predictions = prediction_metrics(exp, channels)
             if predictions:
                 metrics["prediction"] = predictions
             if exp.recording.plot and plot_tracking(exp, channels, folder.plot):
                 summary["plot"] = folder.plot.name
+            if exp.recording.plot and plot_forces(exp, channels, folder.force_plot):
+                summary["force_plot"] = folder.force_plot.name
         except Exception as err:  # metrics must never cost the user the run folder
             log.exception("computing metrics failed")
             metrics["error"] = f"{type(err).__name__}: {err}"

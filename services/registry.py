@@ -53,6 +53,7 @@ _KIND_MODULES: dict[str, str] = {
     "human": "services.human.kind",
     "gp": "services.gp.kind",
     "fmu": "services.fmu.kind",
+    "variant": "services.variant.kind",
 }
 
 

@@ -6,17 +6,26 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from services.controllers.actuation import Actuation, actuation_of
 from services.controllers.dynamics import ArmDynamics
 from services.controllers.laws import LAWS, MotorVoltageModel
 from services.controllers.service import ControllerParticipant
-from services.controllers.trajectories import PLANES, JointSinusoid, SampledTrajectory, TaskCircle
+from services.controllers.trajectories import (
+    PLANES,
+    JointSinusoid,
+    SampledJointMotion,
+    SampledTrajectory,
+    TaskCircle,
+)
+from services.human.leg import FourierGait
 from services.plant_mujoco.kind import read_model, read_vector
 from services.registry import BuildContext, Kind, PortTable
 from services.runtime.params import TableReader, join
 
-TRAJECTORY_TYPES = ("sinusoid", "circle")
+TRAJECTORY_TYPES = ("sinusoid", "circle", "gait")
 # Points of the circle tested against the arm's reach in parse; the full IK check is in build.
 _REACH_SAMPLES = 360
 
@@ -40,6 +49,18 @@ class CircleParams:
 
 
 @dataclass(frozen=True, slots=True)
+class GaitParams:
+    """The hip-knee walking curves of services.human.leg.FourierGait on two joints."""
+
+    stride_s: float
+    harmonics: int
+    amplitude_scale: float
+    phase: float
+    dofs: tuple[int, ...]               # dof of the hip and of the knee
+    copies: tuple[tuple[int, int], ...]  # (rotor dof, its link dof) of each SEA
+
+
+@dataclass(frozen=True, slots=True)
 class ControllerParams:
     """Validated parameters of one controller participant."""
 
@@ -49,8 +70,9 @@ class ControllerParams:
     model_path: Path
     mass_error: float
     ee_site: str
-    trajectory: SinusoidParams | CircleParams | None
+    trajectory: SinusoidParams | CircleParams | GaitParams | None
     motor: MotorParams | None = None
+    actuation: Actuation | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +110,7 @@ def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
     # The joint count comes from MuJoCo so that gains are still checked when only the site
     # (or pinocchio) is the problem.
     n = mj_model.nv if mj_model is not None else None
+    actuation = _check_actuation(reader, law, mj_model)
     kp = read_vector(reader, "kp", law_class.default_kp if law_class else 0.0, n)
     kd = read_vector(reader, "kd", law_class.default_kd if law_class else 0.0, n)
     for key, gains in (("kp", kp), ("kd", kd)):
@@ -104,7 +127,8 @@ def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
     if not reader.has("trajectory"):
         reader.table_of("trajectory")  # records "required key is missing"
     else:
-        trajectory = _parse_trajectory(reader.table_of("trajectory"), n, dynamics)
+        trajectory = _parse_trajectory(reader.table_of("trajectory"), n, dynamics, mj_model,
+                                       actuation)
     return ControllerParams(
         law=law,
         kp=kp,
@@ -114,7 +138,34 @@ def parse(reader: TableReader, ctx: BuildContext) -> ControllerParams:
         ee_site=ee_site,
         trajectory=trajectory,
         motor=motor,
+        actuation=actuation,
     )
+
+
+def _check_actuation(reader: TableReader, law: str, model: mujoco.MjModel | None
+                     ) -> Actuation | None:
+    """The model's actuation, with a problem at ``law`` when the law cannot drive it."""
+    if model is None:
+        return None
+    try:
+        actuation = actuation_of(model)
+    except ValueError as exc:
+        reader.problems.add(join(reader.path, "model"), str(exc))
+        return None
+    needs = getattr(LAWS.get(law), "needs_actuation", False)
+    series = [name for name, cls in LAWS.items() if getattr(cls, "needs_actuation", False)]
+    if needs and not actuation.series_elastic:
+        reader.problems.add(join(reader.path, "law"),
+                            f"{law!r} drives links through series elastic actuators; this model"
+                            f" has {actuation.nu} actuators with springs {actuation.stiffness}")
+    elif not needs and law in LAWS and (actuation.nu != actuation.nv
+                                        or any(actuation.stiffness)):
+        # One torque per joint would be refused by the plant on every step.
+        reader.problems.add(join(reader.path, "law"),
+                            f"{law!r} gives one torque per joint, but this model has "
+                            f"{actuation.nu} actuators on {actuation.nv} joints; for series "
+                            f"elastic actuators use {', '.join(series)}")
+    return actuation
 
 
 def _voltage_laws() -> list[str]:
@@ -139,10 +190,11 @@ def _parse_motor(table: TableReader, n: int | None) -> MotorParams:
 
 
 def _parse_trajectory(
-    table: TableReader, n: int | None, dynamics: ArmDynamics | None
-) -> SinusoidParams | CircleParams | None:
+    table: TableReader, n: int | None, dynamics: ArmDynamics | None,
+    model: mujoco.MjModel | None = None, actuation: Actuation | None = None,
+) -> SinusoidParams | CircleParams | GaitParams | None:
     kind = table.string("type", choices=TRAJECTORY_TYPES)
-    result: SinusoidParams | CircleParams | None = None
+    result: SinusoidParams | CircleParams | GaitParams | None = None
     if kind == "sinusoid":
         # Amplitude and frequency are required: a default motion would be a guess at what the
         # experiment wanted. raw() without a default records the missing key.
@@ -171,8 +223,43 @@ def _parse_trajectory(
             initial_guess=initial_guess,
         )
         _check_reach(table, result, dynamics)
+    elif kind == "gait":
+        result = _parse_gait(table, model, actuation)
     table.done()
     return result
+
+
+def _parse_gait(table: TableReader, model: mujoco.MjModel | None,
+                actuation: Actuation | None) -> GaitParams:
+    stride = table.number("stride", 1.1, exclusive_minimum=0.0)
+    harmonics = table.integer("harmonics", 4, minimum=1)
+    scale = table.number("amplitude_scale", 1.0, minimum=0.0)
+    phase = table.number("phase", 0.0)
+    names = table.raw("joints", ["hip", "knee"])
+    where = join(table.path, "joints")
+    dofs: list[int] = []
+    if not (isinstance(names, list) and len(names) == 2
+            and all(isinstance(x, str) for x in names)):
+        table.problems.add(where, f"expected the hip and knee joint names, got {names!r}")
+    elif model is not None:
+        for i, name in enumerate(names):
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                valid = [model.joint(j).name for j in range(model.njnt)]
+                table.problems.add(join(where, i),
+                                   f"no joint {name!r}; joints: {', '.join(valid)}")
+            else:
+                dofs.append(int(model.jnt_dofadr[jid]))
+    copies: tuple[tuple[int, int], ...] = ()
+    if actuation is not None:
+        copies = tuple((m, lk) for m, lk in zip(actuation.motor, actuation.link, strict=True)
+                       if m != lk)
+        covered = sorted([*dofs, *(m for m, _ in copies)])
+        if len(dofs) == 2 and (covered != list(range(actuation.nv))
+                               or any(lk not in dofs for _, lk in copies)):
+            table.problems.add(where, f"the gait joints {names} and their series elastic "
+                               f"rotors must be all {actuation.nv} joints of the model")
+    return GaitParams(stride, harmonics, scale, phase, tuple(dofs), copies)
 
 
 def _check_reach(table: TableReader, circle: CircleParams, dynamics: ArmDynamics | None) -> None:
@@ -209,9 +296,15 @@ def ports(params: ControllerParams) -> PortTable:
 
 
 def build_trajectory(
-    params: SinusoidParams | CircleParams, ctx: BuildContext, dynamics: ArmDynamics
+    params: SinusoidParams | CircleParams | GaitParams, ctx: BuildContext,
+    dynamics: ArmDynamics,
 ) -> SampledTrajectory:
     """The trajectory for the whole run; a circle is solved (and fully checked) here."""
+    if isinstance(params, GaitParams):
+        gait = FourierGait(params.stride_s, params.harmonics, params.amplitude_scale,
+                           params.phase)
+        return SampledJointMotion(gait, params.dofs, dict(params.copies), dt=ctx.dt,
+                                  steps=ctx.steps, dynamics=dynamics)
     if isinstance(params, SinusoidParams):
         return JointSinusoid(
             params.offset,
@@ -246,6 +339,8 @@ def build(params: ControllerParams, ctx: BuildContext) -> ControllerParticipant:
                                   m.gear_ratio, m.efficiency, m.voltage_limit, m.armature,
                                   dynamics.nv)
         law = law_class(params.kp, params.kd, dynamics, motor=motor)
+    elif getattr(law_class, "needs_actuation", False):
+        law = law_class(params.kp, params.kd, dynamics, actuation=params.actuation)
     else:
         law = law_class(params.kp, params.kd, dynamics)
     return ControllerParticipant(law, build_trajectory(params.trajectory, ctx, dynamics))
@@ -253,8 +348,8 @@ def build(params: ControllerParams, ctx: BuildContext) -> ControllerParticipant:
 
 KIND = Kind(
     name="controller",
-    summary="joint-space control law (pd, computed_torque, and their _voltage variants) "
-    "tracking a sinusoid or a task circle",
+    summary="joint-space control law (pd, computed_torque, their _voltage variants, "
+    "sea_computed_torque) tracking a sinusoid, a task circle or a hip-knee gait",
     parse=parse,
     ports=ports,
     build=build,

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from services.controllers.actuation import Actuation
 from services.controllers.dynamics import ArmDynamics
 
 
@@ -85,6 +86,70 @@ class ComputedTorque:
         return self.dynamics.inverse_dynamics(q, dq, reference)
 
 
+class SeriesElasticComputedTorque:
+    """Computed torque on the links of a plant whose motors drive them through springs.
+
+    The plant is the elastic-joint model of M. W. Spong, "Modeling and control of elastic
+    joint robots", J. Dyn. Syst. Meas. Control 109 (1987) 310-319, over the rigid tree of
+    links and rotors x = (q, θ): M(x) ẍ + c(x, ẋ) + D ẋ = S u + σ, where the springs put
+    σ = K δ on each link and −K δ on its rotor, δ = θ − q the deflection (the elastic
+    module's reading). The law, with e = x_des − x on the link dofs:
+
+    1. a = q̈_d + Kd ė + Kp e on each link; its rotor gets the same acceleration (it turns
+       with its link at a slowly varying deflection).
+    2. τ = RNEA(x, ẋ, a) + D ẋ of the rigid tree (pinocchio does not read MJCF tendons, so
+       this is exactly the springless part): τ on a link is the torque its spring must pass,
+       so the desired deflection is δ_d = τ_link / K.
+    3. u = τ_rotor + K δ_d + Kp_m (δ_d − δ) − Kd_m δ̇: the rotor's inverse dynamics at the
+       desired deflection, and a deflection (= spring torque) loop closed on the motor. With
+       the link still it gives B δ̈ + Kd_m δ̇ + (K + Kp_m)(δ − δ_d) = 0; −Kd_m δ̇ is the
+       fast damping term K_v (q̇ − θ̇) of Spong's composite control.
+
+    ``kp``/``kd`` have one entry per dof: on a link dof they are the link gains Kp, Kd, on a
+    rotor dof the deflection-loop gains Kp_m, Kd_m. ``compute`` returns u (one entry per
+    actuator); ``last_torque`` is the per-dof torque asked for: the desired spring torque
+    τ_link on the links and u on the rotors. ``x_des`` entries of rotor dofs are ignored.
+    """
+
+    default_kp = 100.0
+    default_kd = 2.0
+    needs_actuation = True
+
+    def __init__(self, kp: Sequence[float] | float, kd: Sequence[float] | float,
+                 dynamics: ArmDynamics, actuation: Actuation) -> None:
+        if not actuation.series_elastic or actuation.nv != dynamics.nv:
+            raise ValueError("the series elastic law needs a spring between every motor and "
+                             f"its link and {dynamics.nv} dofs, got {actuation}")
+        self.kp = gain_vector("kp", kp, dynamics.nv)
+        self.kd = gain_vector("kd", kd, dynamics.nv)
+        self.dynamics = dynamics
+        self.motor = np.array(actuation.motor)
+        self.link = np.array(actuation.link)
+        self.stiffness = np.array(actuation.stiffness)
+        self.command_size = actuation.nu
+        self.damping = np.array(dynamics.model.damping)
+        self.last_torque = np.zeros(dynamics.nv)
+
+    def compute(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        q_des: np.ndarray,
+        dq_des: np.ndarray,
+        ddq_des: np.ndarray,
+    ) -> np.ndarray:
+        link, motor = self.link, self.motor
+        a = ddq_des + self.kd * (dq_des - dq) + self.kp * (q_des - q)
+        a[motor] = a[link]
+        tau = self.dynamics.inverse_dynamics(q, dq, a) + self.damping * dq
+        delta_des = tau[link] / self.stiffness
+        delta = q[motor] - q[link]
+        ddelta = dq[motor] - dq[link]
+        u = (tau[motor] + self.stiffness * delta_des
+             + self.kp[motor] * (delta_des - delta) - self.kd[motor] * ddelta)
+        tau[motor] = u
+        self.last_torque = tau
+        return u.copy()
 
 
 class MotorVoltageModel:
@@ -169,10 +234,12 @@ class ComputedTorqueVoltage(VoltageLaw):
 
 # Laws by the name an experiment file uses; a new law is a class with the same constructor
 # (kp, kd, dynamics), default_kp/default_kd and compute(), added here. A law with
-# command_mode = "voltage" also takes motor=MotorVoltageModel (the controller's [motor]).
+# command_mode = "voltage" also takes motor=MotorVoltageModel (the controller's [motor]); one
+# with needs_actuation = True takes actuation=Actuation (read from the plant's MJCF).
 LAWS: dict[str, type] = {
     "pd": PDGravity,
     "computed_torque": ComputedTorque,
     "pd_voltage": PDGravityVoltage,
     "computed_torque_voltage": ComputedTorqueVoltage,
+    "sea_computed_torque": SeriesElasticComputedTorque,
 }

@@ -30,10 +30,13 @@ class ControllerParticipant(Participant):
 
     Outputs ``command`` (JointCommand, mode "torque", or "voltage" for a voltage law) and
     ``desired`` (JointState with q = q_des, dq = dq_des, tau = the commanded joint torque
-    (for a voltage law: the torque the voltages stand for), ee_pos = ee_des) so a recording
-    has the reference next to the measurement. Before any state is visible, and when a state of
-    the wrong size arrives, it commands zero torque and counts the step; the plant's own
-    checks then see a well-formed zero command rather than garbage.
+    (for a voltage law: the torque the voltages stand for; for a law with ``last_torque``,
+    that per-joint torque), ee_pos = ee_des) so a recording has the reference next to the
+    measurement. The command has ``law.command_size`` entries when the law has fewer
+    actuators than joints (series elastic actuators), one per joint otherwise. Before any
+    state is visible, and when a state of the wrong size arrives, it commands zero torque and
+    counts the step; the plant's own checks then see a well-formed zero command rather than
+    garbage.
     """
 
     feedthrough = True
@@ -49,6 +52,8 @@ class ControllerParticipant(Participant):
         self._shape = (n,)
         self._zero = np.zeros(n)
         self._zero.setflags(write=False)
+        self._zero_command = np.zeros(getattr(law, "command_size", n))
+        self._zero_command.setflags(write=False)
         self.steps_without_state = 0
         self.bad_states = 0
 
@@ -68,7 +73,7 @@ class ControllerParticipant(Participant):
             u = self.law.compute(state.q, state.dq, q_des, dq_des, ddq_des)
             # The same array may go out twice (command and desired): nobody may edit it.
             u.setflags(write=False)
-            if self.mode == "torque":
+            if self.mode == "torque" and not hasattr(self.law, "last_torque"):
                 return {
                     "command": JointCommand("torque", u),
                     "desired": JointState(q_des, dq_des, u, ee_des),
@@ -80,7 +85,7 @@ class ControllerParticipant(Participant):
                 "desired": JointState(q_des, dq_des, tau, ee_des),
             }
         return {
-            "command": JointCommand(self.mode, tau),
+            "command": JointCommand(self.mode, self._zero_command),
             "desired": JointState(q_des, dq_des, tau, ee_des),
         }
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -107,6 +108,41 @@ class JointSinusoid(SampledTrajectory):
         q_des = offset_v + amplitude_v * sin
         dq_des = amplitude_v * omega * cos
         ddq_des = -amplitude_v * omega**2 * sin
+        ee_des = np.array([dynamics.ee_position(q) for q in q_des])
+        super().__init__(dt, q_des, dq_des, ddq_des, ee_des)
+
+
+class JointMotion(Protocol):
+    """A joint-space motion model: (q, q̇, q̈) of its joints at time t."""
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+class SampledJointMotion(SampledTrajectory):
+    """Joint references sampled from a motion model (a gait, say) at t = k·dt.
+
+    Column i of ``motion.sample(t)`` is the reference of dof ``dofs[i]``; each dof in
+    ``copies`` gets the reference of the dof it maps to (a series elastic rotor follows its
+    link: a zero-deflection reference, the law works out the deflection it needs). Every dof
+    must be one of the two, so no joint is silently held at zero. ee_des is the forward
+    kinematics of q_des through ``dynamics``.
+    """
+
+    def __init__(self, motion: JointMotion, dofs: Sequence[int], copies: Mapping[int, int], *,
+                 dt: float, steps: int, dynamics: ArmDynamics) -> None:
+        n = dynamics.nv
+        covered = sorted([*dofs, *copies])
+        if covered != list(range(n)) or any(src not in dofs for src in copies.values()):
+            raise ValueError(f"the motion's dofs {list(dofs)} and their copies {dict(copies)} "
+                             f"must cover each of the {n} dofs once")
+        t = _time(dt, steps)
+        q_des, dq_des, ddq_des = np.zeros((steps, n)), np.zeros((steps, n)), np.zeros((steps, n))
+        columns = list(dofs)
+        for k, time in enumerate(t):
+            q_des[k, columns], dq_des[k, columns], ddq_des[k, columns] = motion.sample(time)
+        for dst, src in copies.items():
+            q_des[:, dst], dq_des[:, dst], ddq_des[:, dst] = (
+                q_des[:, src], dq_des[:, src], ddq_des[:, src])
         ee_des = np.array([dynamics.ee_position(q) for q in q_des])
         super().__init__(dt, q_des, dq_des, ddq_des, ee_des)
 

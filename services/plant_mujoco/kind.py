@@ -9,6 +9,7 @@ import mujoco
 
 from services.plant_mujoco.plant import (
     BAD_COMMAND_POLICIES,
+    COMMAND_MODES,
     MUJOCO_MAX_VALUE,
     MujocoPlant,
     check_model,
@@ -63,13 +64,14 @@ class MujocoParams:
     """Validated parameters of one MuJoCo plant."""
 
     model_path: Path
-    torque_limit: tuple[float, ...]
+    torque_limit: tuple[float, ...]  # the command limit: N·m, or V when command_mode = voltage
     initial_q: tuple[float, ...]
     initial_dq: tuple[float, ...]
     ee_site: str
     on_bad_command: str
     substeps: int
     armature: tuple[float, ...] | None = None  # None: the model's own joint armature
+    command_mode: str = "torque"
 
 
 def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
@@ -84,11 +86,24 @@ def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
     nq = model.nq if model is not None else None
     nv = model.nv if model is not None else None
 
-    torque_limit = read_vector(reader, "torque_limit", 100.0, nu)
+    command_mode = reader.string("command_mode", "torque", choices=COMMAND_MODES)
+    # The limit is named after what it limits; a voltage limit has no safe default (it is the
+    # supply of the motors the MJCF models), a torque limit keeps its historical 100 N·m.
+    limit_key, other_key = ("voltage_limit", "torque_limit") if command_mode == "voltage" \
+        else ("torque_limit", "voltage_limit")
+    if reader.has(other_key):
+        reader.raw(other_key)
+        reader.problems.add(join(reader.path, other_key), f"only with command_mode = "
+                            f"{'voltage' if other_key == 'voltage_limit' else 'torque'}; "
+                            f"this plant takes {limit_key}")
+    if limit_key == "voltage_limit" and not reader.has(limit_key):
+        reader.raw(limit_key)  # records "required key is missing"
+    torque_limit = read_vector(reader, limit_key, 100.0, nu)
+    unit = "V" if command_mode == "voltage" else "N·m"
     if any(not 0.0 < v < MUJOCO_MAX_VALUE for v in torque_limit):
         reader.problems.add(
-            join(reader.path, "torque_limit"),
-            f"every limit must be > 0 and < {MUJOCO_MAX_VALUE:g} N·m, got {list(torque_limit)}",
+            join(reader.path, limit_key),
+            f"every limit must be > 0 and < {MUJOCO_MAX_VALUE:g} {unit}, got {list(torque_limit)}",
         )
     initial_q = read_vector(reader, "initial_q", 0.0, nq)
     initial_dq = read_vector(reader, "initial_dq", 0.0, nv)
@@ -116,6 +131,7 @@ def parse(reader: TableReader, ctx: BuildContext) -> MujocoParams:
         on_bad_command=on_bad_command,
         substeps=substeps,
         armature=armature,
+        command_mode=command_mode,
     )
 
 
@@ -156,12 +172,14 @@ def build(params: MujocoParams, ctx: BuildContext) -> MujocoPlant:
         on_bad_command=params.on_bad_command,
         substeps=params.substeps,
         armature=params.armature,
+        command_mode=params.command_mode,
     )
 
 
 KIND = Kind(
     name="mujoco",
-    summary="MuJoCo plant: MJCF arm, torque motors and limits, wrench and joint-torque inputs",
+    summary="MuJoCo plant: MJCF arm, torque (or MJCF-modelled voltage) motors and limits, "
+    "wrench and joint-torque inputs",
     parse=parse,
     ports=ports,
     build=build,

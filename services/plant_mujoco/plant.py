@@ -17,6 +17,9 @@ from services.runtime.participant import InputSample, Participant, PortSpec, por
 log = logging.getLogger(__name__)
 
 BAD_COMMAND_POLICIES = ("zero", "hold_last")
+# What the actuators' controls mean: joint torques, or the supply voltages of motors that the
+# MJCF models itself (an activation-filtered general actuator, see models/one_joint_load.xml).
+COMMAND_MODES = ("torque", "voltage")
 STATUS_NAMES = ("refused_commands", "saturated_commands")
 # MuJoCo resets the simulation (and only warns) when |ctrl|, |qpos|, |qvel| or |qacc| exceed
 # this; a limit at or above it would let MuJoCo, not the plant, decide what a command means.
@@ -43,13 +46,15 @@ class MujocoPlant(Participant):
     current q. ``advance(k, inputs)`` checks the command of step k, applies it and the
     optional wrench, and integrates dt (in ``substeps`` MuJoCo steps of dt/substeps).
 
-    A command is refused (counted, replaced by the safe input: zero torque, or the last
-    accepted torque with ``on_bad_command="hold_last"``) when it was rejected on the wire,
-    its mode is not "torque", its length is not nu, or any entry is non-finite. An accepted
-    command is clipped to ±torque_limit (counted as saturated). No command yet (nothing has
-    arrived) means zero torque and is not a refusal. A wrench (force and torque in world
-    axes) acts at the named site's current position on the site's body; one naming an
-    unknown site, non-finite or malformed is refused and counted.
+    A command is refused (counted, replaced by the safe input: zero, or the last accepted
+    command with ``on_bad_command="hold_last"``) when it was rejected on the wire, its mode
+    is not ``command_mode``, its length is not nu, or any entry is non-finite. An accepted
+    command is clipped to ±torque_limit (counted as saturated). With ``command_mode =
+    "voltage"`` the controls are motor voltages that the model's own actuators turn into
+    torque (their dynamics and gains are the MJCF's), and torque_limit is in volts. No
+    command yet (nothing has arrived) means zero and is not a refusal. A wrench (force and
+    torque in world axes) acts at the named site's current position on the site's body; one
+    naming an unknown site, non-finite or malformed is refused and counted.
 
     ``joint_torque`` is an optional NamedVector of external joint torques (an interaction
     torque from a cuff, say), named by joint: each is added on its joint's degree of freedom
@@ -81,6 +86,7 @@ class MujocoPlant(Participant):
         on_bad_command: str = "zero",
         substeps: int = 1,
         armature: Sequence[float] | None = None,
+        command_mode: str = "torque",
     ) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
@@ -91,6 +97,11 @@ class MujocoPlant(Participant):
                 f"on_bad_command must be one of {', '.join(BAD_COMMAND_POLICIES)}, "
                 f"got {on_bad_command!r}"
             )
+        if command_mode not in COMMAND_MODES:
+            raise ValueError(
+                f"command_mode must be one of {', '.join(COMMAND_MODES)}, got {command_mode!r}"
+            )
+        self.command_mode = command_mode
         self.model_path = Path(model_path)
         self.model = mujoco.MjModel.from_xml_path(str(self.model_path))
         model = self.model
@@ -232,8 +243,8 @@ class MujocoPlant(Participant):
         if command is None:
             return self._zeros
         mode = getattr(command, "mode", None)
-        if mode != "torque":
-            return self._refuse(f"mode {mode!r} is not 'torque'")
+        if mode != self.command_mode:
+            return self._refuse(f"mode {mode!r} is not {self.command_mode!r}")
         try:
             u = np.asarray(command.u, dtype=np.float64)
         except (TypeError, ValueError, AttributeError) as exc:
@@ -264,7 +275,7 @@ class MujocoPlant(Participant):
                 "plant refused command #%d (%s); applying %s",
                 self.refused_commands,
                 reason,
-                "the last accepted torque" if self._hold_last else "zero torque",
+                "the last accepted command" if self._hold_last else "zero",
             )
         return self._last_accepted if self._hold_last else self._zeros
 

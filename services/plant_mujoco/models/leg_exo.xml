@@ -20,6 +20,11 @@
   the rotor-spring mode (about 12 Hz) is damped. The rotor bodies carry a token 0.05 kg on
   the axis (MuJoCo needs moving bodies to have mass); on the axis it adds no gravity torque.
   No contacts or joint limits; Euler, because the runtime splits steps into mj_step1/2.
+
+  Everything hangs from one fixed "pelvis" body because pinocchio's MJCF parser (which the
+  controller's model comes from) reads a single tree under the worldbody and wants an inertia
+  on every body; the pelvis has no joint, so MuJoCo welds it to the world and its mass moves
+  nothing.
 -->
 <mujoco model="leg_exo">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
@@ -35,28 +40,31 @@
 
   <worldbody>
     <light pos="1 -2 1" dir="-0.5 1 -0.5"/>
-    <body name="hip_rotor" pos="0 0 0">
-      <joint name="hip_motor" class="rotor" axis="0 -1 0"/>
-      <inertial pos="0 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
-      <geom type="cylinder" size="0.04 0.02" euler="1.5707963267948966 0 0" rgba="0.3 0.3 0.3 1"/>
-    </body>
-    <body name="thigh" pos="0 0 0">
-      <joint name="hip" axis="0 -1 0"/>
-      <inertial pos="0 0 -0.225" mass="2.0" diaginertia="0.034 0.034 0.002"/>
-      <geom type="capsule" fromto="0 0 0 0 0 -0.45" size="0.03" rgba="0.2 0.5 0.8 1"/>
-      <site name="thigh_cuff" pos="0 0 -0.225" size="0.02"/>
-      <body name="knee_rotor" pos="0 0 -0.45">
-        <joint name="knee_motor" class="rotor" axis="0 1 0"/>
+    <body name="pelvis" pos="0 0 0">
+      <inertial pos="0 0 0" mass="1.0" diaginertia="0.01 0.01 0.01"/>
+      <body name="hip_rotor" pos="0 0 0">
+        <joint name="hip_motor" class="rotor" axis="0 -1 0"/>
         <inertial pos="0 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
-        <geom type="cylinder" size="0.035 0.02" euler="1.5707963267948966 0 0"
-              rgba="0.3 0.3 0.3 1"/>
+        <geom type="cylinder" size="0.04 0.02" euler="1.5707963267948966 0 0" rgba="0.3 0.3 0.3 1"/>
       </body>
-      <body name="shank" pos="0 0 -0.45">
-        <joint name="knee" axis="0 1 0"/>
-        <inertial pos="0 0 -0.225" mass="1.5" diaginertia="0.0253 0.0253 0.0015"/>
-        <geom type="capsule" fromto="0 0 0 0 0 -0.45" size="0.025" rgba="0.8 0.5 0.2 1"/>
-        <site name="shank_cuff" pos="0 0 -0.225" size="0.02"/>
-        <site name="ee" pos="0 0 -0.45" size="0.015" rgba="1 0 0 1"/>
+      <body name="thigh" pos="0 0 0">
+        <joint name="hip" axis="0 -1 0"/>
+        <inertial pos="0 0 -0.225" mass="2.0" diaginertia="0.034 0.034 0.002"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.45" size="0.03" rgba="0.2 0.5 0.8 1"/>
+        <site name="thigh_cuff" pos="0 0 -0.225" size="0.02"/>
+        <body name="knee_rotor" pos="0 0 -0.45">
+          <joint name="knee_motor" class="rotor" axis="0 1 0"/>
+          <inertial pos="0 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
+          <geom type="cylinder" size="0.035 0.02" euler="1.5707963267948966 0 0"
+                rgba="0.3 0.3 0.3 1"/>
+        </body>
+        <body name="shank" pos="0 0 -0.45">
+          <joint name="knee" axis="0 1 0"/>
+          <inertial pos="0 0 -0.225" mass="1.5" diaginertia="0.0253 0.0253 0.0015"/>
+          <geom type="capsule" fromto="0 0 0 0 0 -0.45" size="0.025" rgba="0.8 0.5 0.2 1"/>
+          <site name="shank_cuff" pos="0 0 -0.225" size="0.02"/>
+          <site name="ee" pos="0 0 -0.45" size="0.015" rgba="1 0 0 1"/>
+        </body>
       </body>
     </body>
   </worldbody>

@@ -1,0 +1,1 @@
+"""The "variant" participant kind: interchangeable participants, one chosen by one key."""

@@ -22,8 +22,9 @@ import zenoh
 
 import messages
 from orchestrator.config import Experiment, to_toml
+from orchestrator.netprobe import LatencyProbe, probe_period
 from orchestrator.outcome import RunOutcome
-from orchestrator.recording import RecordingWriter
+from orchestrator.recording import SPILL_NAME, RecordingWriter, RecordSpill
 from services.runtime import bus
 
 log = logging.getLogger("cosim.orchestrator")
@@ -72,6 +73,7 @@ class Orchestrator:
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.outcome = RunOutcome()
         self.batches: list[tuple[str, int, bytes]] = []
+        self.spill = RecordSpill(folder / SPILL_NAME)
         self.experiment_toml = to_toml(exp.raw)
         self.grant = 0
         self.window = 1 if exp.mode == "strict" else exp.grant_window
@@ -187,6 +189,7 @@ class Orchestrator:
         if isinstance(body, messages.StepDone):
             if body.records:
                 self.batches.extend(body.records)
+                self.spill.extend(body.records)
             if body.k > peer.done:
                 peer.done = body.k
             if body.final:
@@ -412,6 +415,7 @@ class Orchestrator:
         log.info("run %s: orchestrator on %s", self.run_id, self.endpoint)
         entities: list[Any] = []
         down = None
+        probe: LatencyProbe | None = None
         try:
             put = self.queue.put
             entities.append(session.declare_subscriber(
@@ -429,6 +433,9 @@ class Orchestrator:
             if not self.external:
                 self._launch()
             if self._wait_ready(down):
+                probe = LatencyProbe(session, self.keys, list(self.peers),
+                                     probe_period(self.external))
+                probe.start()
                 self._step_loop(session, down)
         except KeyboardInterrupt:
             outcome.abort(f"interrupted (Ctrl-C) after step {self.min_done}",
@@ -443,6 +450,8 @@ class Orchestrator:
             except KeyboardInterrupt:
                 pass
             finally:
+                if probe is not None:
+                    probe.stop()
                 session.close()
                 self._reap()
         self._update_progress()
@@ -453,6 +462,8 @@ class Orchestrator:
             info: dict[str, Any] = {"kind": self.exp.participants[name].kind, "pid": peer.pid,
                                     "host": peer.host, "last_completed_step": peer.done}
             info.update(peer.stats)
+            if probe is not None:
+                info.update(probe.figures(name))
             if peer.exit_note:
                 info["exit"] = peer.exit_note
             outcome.participants[name] = info
@@ -471,3 +482,5 @@ class Orchestrator:
         if bad:
             self.outcome.notes.append(f"{bad} recorded messages were malformed and left out")
         self.batches = []
+        # The MCAP is complete once the recorder closes; run.execute removes the spill then.
+        self.spill.close()

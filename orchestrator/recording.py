@@ -10,17 +10,83 @@ back as NaN.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import messages
+
+log = logging.getLogger("cosim.recording")
+
+SPILL_NAME = "recording.spill"
+
+
+class RecordSpill:
+    """Raw record batches appended to ``recording.spill`` as they arrive during a run.
+
+    The MCAP file is written once the run is over; until then this append-only file of
+    msgpack [channel, step, message bytes] triples is what survives if the orchestrator
+    itself is killed. ``recover_spill`` turns it into recording.mcap.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._file = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+        self._pack = msgpack.Packer(use_bin_type=True).pack
+
+    def extend(self, records) -> None:
+        write = self._file.write
+        pack = self._pack
+        for channel, k, data in records:
+            write(pack((channel, k, data)))
+        self._file.flush()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+    def remove(self) -> None:
+        self.close()
+        self.path.unlink(missing_ok=True)
+
+
+def read_spill(path: Path):
+    """The (channel, step, bytes) records of a spill file; a torn last record is ignored."""
+    with open(path, "rb") as stream:
+        unpacker = msgpack.Unpacker(stream, raw=False, use_list=False)
+        try:
+            for item in unpacker:
+                if isinstance(item, tuple) and len(item) == 3:
+                    yield item
+        except (msgpack.ExtraData, msgpack.FormatError, ValueError) as err:
+            log.warning("%s ends in a damaged record (%s); kept what came before", path, err)
+
+
+def recover_spill(run_dir: Path, dt: float) -> Path:
+    """Write recording.mcap from the spill left by a run whose orchestrator died."""
+    run_dir = Path(run_dir)
+    spill = run_dir / SPILL_NAME
+    writer = RecordingWriter(run_dir / "recording.mcap", dt, {"recovered_from": SPILL_NAME})
+    bad = 0
+    try:
+        for channel, k, data in read_spill(spill):
+            try:
+                writer.add(channel, k, messages.decode(data).body)
+            except messages.DecodeError:
+                bad += 1
+    finally:
+        writer.close()
+    if bad:
+        log.warning("%d malformed records left out of the recovered recording", bad)
+    return run_dir / "recording.mcap"
 
 
 def _finite_or_none(value: Any) -> Any:
@@ -48,7 +114,9 @@ class RecordingWriter:
     def __init__(self, path: Path, dt: float, metadata: Mapping[str, str] | None = None) -> None:
         self.path = Path(path)
         self.dt = dt
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        # Written under a temporary name: recording.mcap exists only once it is complete.
+        self._partial = self.path.with_name(self.path.name + ".part")
+        self._file = open(self._partial, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="cosim")
         if metadata:
@@ -94,6 +162,7 @@ class RecordingWriter:
         self._closed = True
         self._writer.finish()
         self._file.close()
+        self._partial.replace(self.path)
 
 
 @dataclass
@@ -112,6 +181,16 @@ class Channel:
         return len(self.k)
 
 
+def _resolved_dt(run_dir: Path) -> float:
+    import tomllib
+
+    try:
+        resolved = tomllib.loads((run_dir / "experiment.resolved.toml").read_text())
+        return float(resolved.get("dt", 1e-3))
+    except (OSError, tomllib.TOMLDecodeError, TypeError, ValueError):
+        return 1e-3
+
+
 def _column(values: list[Any]) -> Any:
     first = values[0]
     if isinstance(first, list) and (not first or not isinstance(first[0], str)):
@@ -126,6 +205,9 @@ def load_recording(path: str | Path) -> dict[str, Channel]:
     """Every channel of a recording (a run folder or its recording.mcap) as numpy arrays."""
     path = Path(path)
     if path.is_dir():
+        if not (path / "recording.mcap").exists() and (path / SPILL_NAME).exists():
+            # The orchestrator died before writing the MCAP: rebuild it from the spill.
+            recover_spill(path, _resolved_dt(path))
         path = path / "recording.mcap"
     rows: dict[str, list[dict[str, Any]]] = {}
     types: dict[str, str] = {}

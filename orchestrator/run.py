@@ -25,7 +25,7 @@ from orchestrator.metrics import (
     tracking_metrics,
 )
 from orchestrator.outcome import RunOutcome
-from orchestrator.recording import RecordingWriter, load_recording
+from orchestrator.recording import SPILL_NAME, RecordingWriter, load_recording
 
 log = logging.getLogger("cosim.run")
 
@@ -238,6 +238,8 @@ def execute(exp: Experiment, out_dir: Path | None, *, in_process: bool = False,
     finally:
         progress.finish()
         recorder.close()
+        # recording.mcap is complete now: the crash-safety copy has done its job
+        (folder.path / SPILL_NAME).unlink(missing_ok=True)
     summary = summarise(exp, outcome, folder, run_id, execution)
     if outcome.ok:
         return 0, folder, summary

@@ -353,3 +353,25 @@ def test_killed_external_participant_is_seen_through_its_liveliness(tmp_path, cl
     assert aborted_at - killed_at < 1.0, watcher.text()
     assert finished(orch) == 1
     assert served["plant"].wait(timeout=20) != 0  # told to stop, it stops
+
+
+def test_recording_survives_the_orchestrator_being_killed(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=400_000)
+    out = tmp_path / "run"
+    proc = cli.start("run", str(path), "--out", str(out))
+    watcher = LineWatcher(proc.stderr)
+    pids = pids_of(watcher)
+    _, match = watcher.wait_for(r"^step (\d+)/400000")
+    reached = int(match.group(1))
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while any(pid_alive(pid) for pid in pids.values()) and time.monotonic() < deadline:
+        time.sleep(0.02)  # orphans are not our children: nothing to wait on but their pids
+    assert not (out / "recording.mcap").exists()
+    assert (out / "recording.spill").exists()
+    recording = load_recording(out)  # rebuilt from the spill
+    assert (out / "recording.mcap").exists()
+    k = recording["plant.state"].k
+    # progress is printed from reports whose records reached the spill before the print
+    assert k.max() >= reached - 1 and np.all(np.diff(k) == 1)

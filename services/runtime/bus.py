@@ -31,6 +31,9 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
+    # Read-only admin space: the orchestrator's latency probe (orchestrator/netprobe.py)
+    # times round trips to it, answered by Zenoh's own threads, not the step loop.
+    config.insert_json5("adminspace/enabled", "true")
     return config
 
 

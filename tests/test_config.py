@@ -205,3 +205,10 @@ def test_not_toml_and_missing_file_are_clear_errors(tmp_path):
 def test_quickstart_parses():
     exp = load_experiment(ROOT / "experiments" / "quickstart.toml")
     assert exp.participants["controller"].kind == "controller"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "experiments").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_shipped_experiment_parses(path):
+    exp = load_experiment(path)
+    assert exp.steps > 0 and exp.participants

@@ -411,7 +411,14 @@ class Orchestrator:
 
     def run(self) -> RunOutcome:
         outcome = self.outcome
-        session = bus.open_session([self.endpoint], [])
+        try:
+            session = bus.open_session([self.endpoint], [])
+        except bus.BusError as err:
+            outcome.abort(str(err))
+            print(f"run aborted: {err}", file=sys.stderr, flush=True)
+            outcome.finished_at = time.time()
+            self.spill.close()
+            return outcome
         log.info("run %s: orchestrator on %s", self.run_id, self.endpoint)
         entities: list[Any] = []
         down = None

@@ -375,3 +375,16 @@ def test_recording_survives_the_orchestrator_being_killed(tmp_path, cli):
     k = recording["plant.state"].k
     # progress is printed from reports whose records reached the spill before the print
     assert k.max() >= reached - 1 and np.all(np.diff(k) == 1)
+
+
+def test_bad_endpoints_are_clear_errors(tmp_path, cli):
+    path = arm_experiment(tmp_path, steps=100)
+    result = cli.run("run", str(path), "--listen", "tcp/nonsense", "--out",
+                     str(tmp_path / "run"), "-q")
+    assert result.returncode == 1
+    assert "cannot open a Zenoh session listening on ['tcp/nonsense']" in result.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "aborted" and "tcp/nonsense" in summary["reason"]
+    served = cli.run("serve", "plant", "--experiment", str(path), "--connect", "bogus://x",
+                     "--timeout", "2")
+    assert served.returncode == 2 and "bogus://x" in served.stderr

@@ -37,9 +37,20 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     return config
 
 
+class BusError(RuntimeError):
+    """A Zenoh session could not be opened (a bad or busy endpoint, usually)."""
+
+
 def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
     zenoh.try_init_log_from_env()
-    return zenoh.open(session_config(listen, connect))
+    try:
+        return zenoh.open(session_config(listen, connect))
+    except zenoh.ZError as err:
+        # Zenoh's message ends with the Rust source location; the user needs the endpoints.
+        reason = str(err).split(" at /")[0]
+        raise BusError(f"cannot open a Zenoh session listening on {listen or 'nothing'} and "
+                       f"connecting to {connect or 'nothing'}: {reason} (endpoints look like "
+                       "tcp/127.0.0.1:7447)") from None
 
 
 def check_key_chunk(value: str, what: str) -> str:

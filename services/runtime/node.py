@@ -495,7 +495,11 @@ def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/
         print(f"error: {experiment_path} has no participant {name!r}; participants: "
               f"{', '.join(local.participants)}", file=sys.stderr)
         return 2
-    session = bus.open_session([listen], [connect])
+    try:
+        session = bus.open_session([listen], [connect])
+    except bus.BusError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     try:
         try:
             configure = _lobby(session, run_id, name, timeout)

@@ -75,6 +75,12 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                  listen=args.listen, run_id=args.run_id, timeout=args.timeout)
 
 
+def _cmd_router(args: argparse.Namespace) -> int:
+    from services.runtime.router import cli
+
+    return cli(args)
+
+
 def _cmd_inspect(args: argparse.Namespace) -> int:
     path = Path(args.run)
     summary_path = path / "summary.json" if path.is_dir() else path
@@ -210,6 +216,14 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--timeout", type=float, default=60.0,
                        help="seconds to wait for the orchestrator")
     serve.set_defaults(func=_cmd_serve)
+
+    router = sub.add_parser("router", help="a Zenoh router: the rendezvous of participants "
+                            "on several hosts or containers")
+    router.add_argument("--listen", action="append", metavar="ENDPOINT",
+                        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
+    router.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help="endpoint to connect to (repeatable), e.g. another router")
+    router.set_defaults(func=_cmd_router)
 
     inspect = sub.add_parser("inspect", help="print a run's summary")
     inspect.add_argument("run", help="run folder")

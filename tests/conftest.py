@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -119,3 +120,15 @@ def pid_alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def same_values(a, b) -> None:
+    """Two loaded recordings hold the same channels, steps and values, bit for bit."""
+    assert set(a) == set(b)
+    for name in a:
+        assert np.array_equal(a[name].k, b[name].k), name
+        for field, column in a[name].fields.items():
+            if isinstance(column, np.ndarray):
+                assert column.tobytes() == b[name][field].tobytes(), (name, field)
+            else:
+                assert column == b[name][field], (name, field)

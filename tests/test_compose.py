@@ -11,8 +11,8 @@ import time
 import uuid
 from pathlib import Path
 
-import numpy as np
 import pytest
+from conftest import same_values
 
 from orchestrator.config import load_experiment
 from orchestrator.recording import load_recording
@@ -117,17 +117,6 @@ class Compose:
         return json.loads((self.runs / name / "summary.json").read_text())
 
 
-def _same_values(a, b) -> None:
-    assert set(a) == set(b)
-    for name in a:
-        assert np.array_equal(a[name].k, b[name].k), name
-        for field, column in a[name].fields.items():
-            if isinstance(column, np.ndarray):
-                assert column.tobytes() == b[name][field].tobytes(), (name, field)
-            else:
-                assert column == b[name][field], (name, field)
-
-
 def test_compose_quickstart_records_what_in_process_records(image, tmp_path):
     compose = Compose(image, tmp_path / "runs")
     try:
@@ -146,7 +135,7 @@ def test_compose_quickstart_records_what_in_process_records(image, tmp_path):
     exp = load_experiment(ROOT / "experiments" / "quickstart.toml")
     code, local, local_summary = execute(exp, tmp_path / "local", in_process=True, quiet=True)
     assert code == 0, local_summary["reason"]
-    _same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
+    same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
     print(f"compose up: {wall:.1f} s wall, {summary['steps_per_second']:,.0f} steps/s "
           f"(in-process {local_summary['steps_per_second']:,.0f} steps/s)", file=sys.stderr)
 
@@ -195,7 +184,7 @@ def test_tc_latency_shows_in_the_measured_round_trip(image, tmp_path):
                           overrides=[f"duration={NETEM_STEPS_S}", "recording.plot=false"])
     code, local, local_summary = execute(exp, tmp_path / "local", in_process=True, quiet=True)
     assert code == 0, local_summary["reason"]
-    _same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
+    same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
 
 
 def test_killed_controller_container_aborts_the_run(image, tmp_path):

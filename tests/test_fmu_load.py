@@ -23,7 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from test_lockstep import same_values
+from conftest import same_values
 
 from messages import JointCommand, array
 from orchestrator.config import load_experiment, load_experiment_text

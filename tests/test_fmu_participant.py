@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_lockstep import same_values
+from conftest import same_values
 
 import services.registry as registry
 from orchestrator.config import load_experiment, load_experiment_text

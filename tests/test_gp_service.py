@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import same_values
 from test_faults import LineWatcher, finished
-from test_lockstep import same_values
 
 import messages
 from orchestrator.config import load_experiment, load_experiment_text

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import same_values
 
 from messages import JointState, array
 from orchestrator.config import load_experiment, load_experiment_text
@@ -188,14 +189,8 @@ def test_circle_with_contact_distributed_equals_in_process_and_reports_force(tmp
     code, local, _ = execute(short, tmp_path / "local-short", in_process=True, quiet=True)
     assert code == 0
     a, b = load_recording(dist.path), load_recording(local.path)
-    assert set(a) == set(b) and "surface.sensor" in a
-    for name in a:
-        assert np.array_equal(a[name].k, b[name].k), name
-        for field, column in a[name].fields.items():
-            if isinstance(column, np.ndarray):
-                assert column.tobytes() == b[name][field].tobytes(), (name, field)
-            else:
-                assert column == b[name][field], (name, field)
+    assert "surface.sensor" in a
+    same_values(a, b)
 
 
 def test_force_metrics_of_wrench_and_sensor_channels():

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 import pytest
-from test_lockstep import same_values
+from conftest import same_values
 
 from orchestrator.config import load_experiment, load_experiment_text
 from orchestrator.metrics import plot_forces, torque_metrics

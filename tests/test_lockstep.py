@@ -7,7 +7,7 @@ from collections import deque
 
 import numpy as np
 import pytest
-from conftest import arm_experiment, pid_alive
+from conftest import arm_experiment, pid_alive, same_values
 
 from orchestrator.config import load_experiment
 from orchestrator.recording import load_recording
@@ -22,17 +22,6 @@ def run(path, tmp_path, label, *, in_process=False, overrides=()):
     code, folder, summary = execute(exp, tmp_path / label, in_process=in_process, quiet=True)
     assert code == 0, summary["reason"]
     return exp, load_recording(folder.path), summary
-
-
-def same_values(a, b):
-    assert set(a) == set(b)
-    for name in a:
-        assert np.array_equal(a[name].k, b[name].k), name
-        for field, column in a[name].fields.items():
-            if isinstance(column, np.ndarray):
-                assert column.tobytes() == b[name][field].tobytes(), (name, field)
-            else:
-                assert column == b[name][field], (name, field)
 
 
 def test_same_experiment_and_seed_twice_record_identical_values(tmp_path):

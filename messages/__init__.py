@@ -9,6 +9,7 @@ from .codec import (
     decode_as,
     encode,
     json_schema,
+    to_json_bytes,
     to_jsonable,
 )
 from .types import (
@@ -57,5 +58,6 @@ __all__ = [
     "decode_as",
     "encode",
     "json_schema",
+    "to_json_bytes",
     "to_jsonable",
 ]

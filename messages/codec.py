@@ -12,6 +12,7 @@ from functools import partial
 
 import msgpack
 import numpy as np
+import orjson
 
 from .fields import (
     ARRAY_EXT_CODE,
@@ -19,6 +20,7 @@ from .fields import (
     DecodeError,
     Floats,
     Kind,
+    Names,
     finite,
     not_finite,
     wire_fields,
@@ -35,6 +37,7 @@ __all__ = [
     "decode_as",
     "encode",
     "json_schema",
+    "to_json_bytes",
     "to_jsonable",
 ]
 
@@ -454,6 +457,54 @@ def to_jsonable(body: object) -> dict:
     if table is None:
         raise TypeError(f"not a cosim payload type: {type(body).__name__}")
     return {name: kind.to_json(getattr(body, name)) for name, kind in table}
+
+
+_F64 = np.dtype(np.float64)
+_ndarray = np.ndarray
+
+
+def _json_floats(x: object) -> object:
+    # tolist() gives Python floats, which orjson writes with the shortest repr that round-trips
+    # (measured faster than orjson's own numpy path for the short arrays of a step)
+    if type(x) is _ndarray and x.ndim == 1:
+        return x.tolist() if x.dtype == _F64 else x.astype(np.float64).tolist()
+    return np.asarray(x, dtype=np.float64).ravel().tolist()
+
+
+def _json_names(x: object) -> object:
+    # orjson writes a tuple as an array; decoded names are always a tuple of str
+    return x if type(x) is tuple else [str(n) for n in x]
+
+
+def _make_json_writer(cls: type, table: tuple[tuple[str, Kind], ...]) -> Callable:
+    namespace: dict = {"_dumps": orjson.dumps}
+    items = []
+    for name, kind in table:
+        namespace[f"_json_{name}"] = (_json_floats if isinstance(kind, Floats)
+                                      else _json_names if isinstance(kind, Names)
+                                      else kind.to_json)
+        items.append(f"{name!r}: _json_{name}(m.{name})")
+    items.append("'k': k")
+    fn = f"json_{cls.__name__}"
+    return _compile(fn, [f"def {fn}(m, k):", f"    return _dumps({{{', '.join(items)}}})"],
+                    namespace)
+
+
+_JSON_WRITERS: dict[type, Callable[[object, int], bytes]] = {
+    cls: _make_json_writer(cls, table) for cls, table in _TABLES.items()
+}
+
+
+def to_json_bytes(body: object, k: int) -> bytes:
+    """The JSON text of ``to_jsonable(body)`` with ``"k": k`` added, as compact UTF-8 bytes.
+
+    Finite floats are written with the shortest text that reads back bit-exactly;
+    non-finite ones as null (JSON has no NaN), which their schema allows.
+    """
+    writer = _JSON_WRITERS.get(type(body))
+    if writer is None:
+        raise TypeError(f"not a cosim payload type: {type(body).__name__}")
+    return writer(body, k)
 
 
 def json_schema(cls: type) -> dict:

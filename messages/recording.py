@@ -2,8 +2,8 @@
 
 Each channel is named after the port ("plant.state"); a message is the port's value with
 its producer step ``k`` added, logged at simulated time k·dt (nanoseconds), sequence k.
-JSON floats are written with Python's shortest round-trip repr, so finite float64 values
-survive bit-exactly; non-finite values are written as null (JSON has no NaN) and read
+JSON floats are written with the shortest text that reads back to the same float64, so
+finite values survive bit-exactly; non-finite values are written as null (JSON has no NaN) and read
 back as NaN.
 """
 
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,13 +18,11 @@ from typing import Any
 
 import msgpack
 import numpy as np
-from mcap.records import Channel as McapChannel
-from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+import orjson
 
 from cosim import messages
 from cosim.messages.errors import AuthorError
+from cosim.messages.mcapfile import McapFormatError, McapWriter, read_batches
 
 log = logging.getLogger("cosim.recording")
 
@@ -97,23 +94,8 @@ def recover_spill(run_dir: Path, dt: float | None = None) -> Path:
     return run_dir / "recording.mcap"
 
 
-def _finite_or_none(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, list):
-        return [_finite_or_none(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    return value
-
-
 def _json_bytes(k: int, body: Any) -> bytes:
-    obj = messages.to_jsonable(body)
-    obj["k"] = k
-    try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-    except ValueError:
-        return json.dumps(_finite_or_none(obj), separators=(",", ":")).encode()
+    return messages.to_json_bytes(body, k)
 
 
 class RecordingWriter:
@@ -125,8 +107,7 @@ class RecordingWriter:
         # Written under a temporary name: recording.mcap exists only once it is complete.
         self._partial = self.path.with_name(self.path.name + ".part")
         self._file = open(self._partial, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="cosim")
+        self._writer = McapWriter(self._file, library="cosim")
         if metadata:
             self._writer.add_metadata("cosim", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
@@ -156,13 +137,23 @@ class RecordingWriter:
         if cid is None:
             cid = self._channel(channel, type(body))
         stamp = round(k * self.dt * 1e9)
-        self._writer.add_message(cid, log_time=stamp, data=_json_bytes(k, body),
-                                 publish_time=stamp, sequence=k & 0xFFFFFFFF)
+        self._writer.add_message(cid, stamp, messages.to_json_bytes(body, k),
+                                 sequence=k & 0xFFFFFFFF)
         self.count += 1
 
     def add_many(self, items: Iterable[tuple[str, int, Any]]) -> None:
-        for channel, k, body in items:
-            self.add(channel, k, body)
+        # add() inlined: this loop writes every record of an in-process run
+        channels, dt, add_message = self._channels, self.dt, self._writer.add_message
+        to_json, count = messages.to_json_bytes, 0
+        try:
+            for channel, k, body in items:
+                cid = channels.get(channel)
+                if cid is None:
+                    cid = self._channel(channel, type(body))
+                add_message(cid, round(k * dt * 1e9), to_json(body, k), None, k & 0xFFFFFFFF)
+                count += 1
+        finally:
+            self.count += count
 
     def close(self) -> None:
         if self._closed:
@@ -225,11 +216,33 @@ def _resolved_dt(run_dir: Path) -> float:
         return 1e-3
 
 
+def _json_rows(data: list[bytes], path: Path) -> list[dict[str, Any]]:
+    """The JSON messages ``data`` as dicts, decoded in one call."""
+    try:
+        rows = orjson.loads(b"[" + b",".join(data) + b"]")
+    except orjson.JSONDecodeError:
+        for item in data:  # name the first message that is not JSON
+            try:
+                orjson.loads(item)
+            except orjson.JSONDecodeError as err:
+                raise McapFormatError(f"{path}: a message is not JSON ({err}): "
+                                      f"{bytes(item[:60])!r}") from None
+        raise
+    for row in rows:
+        if type(row) is not dict or "k" not in row:
+            raise McapFormatError(f"{path}: a message is not a JSON object with a step k: "
+                                  f"{str(row)[:60]}")
+    return rows
+
+
 def _column(values: list[Any]) -> Any:
     first = values[0]
     if isinstance(first, list) and (not first or not isinstance(first[0], str)):
-        return np.array([[np.nan if x is None else x for x in row] for row in values],
-                        dtype=np.float64)
+        try:
+            # numpy reads null (None) as NaN in a float64 array
+            return np.array(values, dtype=np.float64)
+        except (ValueError, TypeError):  # rows of different widths: keep them as rows
+            return [[np.nan if x is None else x for x in row] for row in values]
     if isinstance(first, (int, float)) and not isinstance(first, bool):
         return np.array(values)
     # Names and modes repeat row after row: one object for a run of equal rows, so a long
@@ -263,19 +276,24 @@ def load_recording(path: str | Path) -> dict[str, Channel]:
     builders: dict[str, _ChannelBuilder] = {}
     by_id: dict[int, _ChannelBuilder] = {}
     with open(path, "rb") as stream:
-        # Record by record in file order: one chunk is held at a time (the seeking reader's
-        # index of every message cost ~3 KB per step of a long run), and the stable sort by
-        # step at the end gives what reading in log-time order did.
-        for record in StreamReader(stream).records:
-            if isinstance(record, McapMessage):
-                builder = by_id[record.channel_id]
-                builder.add(json.loads(record.data))
-            elif isinstance(record, McapChannel) and record.id not in by_id:
+        # Chunk by chunk in file order: one chunk is held at a time, each channel's messages
+        # of it decoded in one call; the stable sort by step at the end gives what reading
+        # in log-time order did.
+        for batch in read_batches(stream):
+            for record in batch.channels:
+                if record.id in by_id:
+                    continue
                 builder = builders.get(record.topic)
                 if builder is None:
                     builder = builders[record.topic] = _ChannelBuilder(
                         record.metadata.get("type", ""))
                 by_id[record.id] = builder
+            for channel_id, data in batch.messages.items():
+                builder = by_id.get(channel_id)
+                if builder is None:
+                    raise McapFormatError(f"{path}: messages on channel {channel_id}, which "
+                                          "no channel record defines")
+                builder.add_rows(_json_rows(data, path))
     out: dict[str, Channel] = {}
     for topic, builder in builders.items():
         k, fields = builder.result()
@@ -301,15 +319,17 @@ class _ChannelBuilder:
         self.pending: dict[str, list[Any]] = {}
         self.chunks: dict[str, list[Any]] = {}
 
-    def add(self, row: dict[str, Any]) -> None:
+    def add_rows(self, rows: list[dict[str, Any]]) -> None:
+        if not rows:
+            return
         if self.names is None:
-            self.names = [key for key in row if key != "k"]
+            self.names = [key for key in rows[0] if key != "k"]
             self.pending = {name: [] for name in self.names}
             self.chunks = {name: [] for name in self.names}
-        self.pending_steps.append(row["k"])
+        self.pending_steps += [row["k"] for row in rows]
         for name in self.names:
-            self.pending[name].append(row[name])
-        if len(self.pending[self.names[0]] if self.names else ()) >= _CHUNK_ROWS:
+            self.pending[name] += [row[name] for row in rows]
+        if len(self.pending_steps) >= _CHUNK_ROWS:
             self._flush()
 
     def _flush(self) -> None:

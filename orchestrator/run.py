@@ -176,7 +176,14 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
         except Exception as err:  # metrics must never cost the user the run folder
             log.exception("computing metrics failed")
             metrics["error"] = f"{type(err).__name__}: {err}"
-        _figures(exp, channels, folder, summary)
+        if outcome.ok:
+            _figures(exp, channels, folder, summary)
+        else:
+            # Drawing takes seconds; a run that failed ends at once, and its figures are
+            # one command away.
+            summary["figures_not_drawn"] = {
+                "all": f"the run did not complete ({outcome.status}); `cosim plot "
+                       f"{folder.path}` draws its figures from what was recorded"}
     else:
         summary["figures_not_drawn"] = {"all": "nothing was recorded (no recording.mcap)"}
     summary["metrics"] = metrics

@@ -9,12 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
-
 from cosim.messages.errors import AuthorError
+from cosim.messages.mcapfile import McapFormatError, count_checked_messages, read_statistics
 from cosim.messages.recording import SPILL_NAME
 
 LOCK_NAME = ".cosim.lock"
@@ -136,22 +132,19 @@ def verify_recording(path: Path, expected: int) -> str:
     """Why the recording at ``path`` cannot be trusted ("" when it reads back complete).
 
     First its summary (the index at the end of an MCAP file): a torn or truncated file has
-    none. Then every message is read, record by record with each chunk's CRC checked, and
-    counted against what was written: a count that differs means messages went missing.
-    (The stream reader holds one chunk at a time; the seeking one held every message index,
-    about 3 KB per step of a long run.)
+    none. Then every byte of the data section is checked against its CRCs (the section's
+    and each chunk's) and the messages its indexes list are counted against what was
+    written: a count that differs means messages went missing.
     """
     try:
         with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
+            statistics = read_statistics(stream)
+            if statistics is None:
                 return "recording.mcap cannot be read back: it has no summary (truncated?)"
-            indexed = summary.statistics.message_count
+            indexed = statistics.message_count
             stream.seek(0)
-            read = sum(1 for record in StreamReader(stream, validate_crcs=True).records
-                       if isinstance(record, Message))
-    except (OSError, McapError, ValueError, EOFError) as err:
+            read = count_checked_messages(stream)
+    except (OSError, McapFormatError, EOFError) as err:
         return f"recording.mcap cannot be read back: {type(err).__name__}: {err}"
     if indexed != expected or read != expected:
         return (f"recording.mcap holds {read} readable messages ({indexed} in its index) but "

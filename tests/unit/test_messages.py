@@ -41,6 +41,7 @@ from cosim.messages import (
     decode_as,
     encode,
     json_schema,
+    to_json_bytes,
     to_jsonable,
 )
 
@@ -791,3 +792,28 @@ def test_prediction_lengths_must_match_rows_times_outputs():
     with pytest.raises(DecodeError) as info:
         decode(encode(Prediction(2, 1, array([1.0, 2.0]), array([0.1])), run="r", src="s"))
     assert info.value.field == "body.variance"
+
+
+def _non_finite_as_null(value: object) -> object:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, list):
+        return [_non_finite_as_null(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _non_finite_as_null(v) for k, v in value.items()}
+    return value
+
+
+@FAST
+@given(any_message, st.integers(-1, 2**40))
+def test_to_json_bytes_is_the_json_of_to_jsonable_with_the_step(msg: object, k: int) -> None:
+    # The recorder's fast path (orjson) says what the stdlib says of to_jsonable, float bits
+    # included (repr tells -0.0 from 0.0), with non-finite values as null.
+    want = _non_finite_as_null({**to_jsonable(msg), "k": k})
+    got = json.loads(to_json_bytes(msg, k))
+    assert list(got) == list(want)
+    assert json.dumps(got) == json.dumps(want)
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json_schema(type(msg))
+    schema["properties"]["k"] = {"type": "integer"}
+    jsonschema.Draft202012Validator(schema).validate(got)

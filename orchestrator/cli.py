@@ -507,6 +507,15 @@ def _cmd_bench_soak(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_recording(args: argparse.Namespace) -> int:
+    bench = _import_benchmark("recording")
+    if bench is None:
+        return 2
+    result = bench.bench_recording(count=args.records)
+    print(json.dumps(result, indent=2) if args.json else bench.format_table(result))
+    return 0
+
+
 def _cmd_bench_lockstep(args: argparse.Namespace) -> int:
     bench = _import_benchmark("lockstep")
     if bench is None:
@@ -746,6 +755,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench_soak.add_argument("--in-process-only", action="store_true",
                             help="skip the distributed run (~5 min at 10^6 steps)")
     bench_soak.set_defaults(func=_cmd_bench_soak)
+
+    bench_rec = bench_sub.add_parser("recording", help="µs per record to write, verify and "
+                                     "read a recording: ours against the mcap package")
+    bench_rec.add_argument("--json", action="store_true", help="print the figures as JSON")
+    bench_rec.add_argument("--records", type=_positive, default=60_000,
+                           help="records written and read per round (default 60,000)")
+    bench_rec.set_defaults(func=_cmd_bench_recording)
 
     fmu = sub.add_parser("fmu", help="the project's actuator FMU")
     fmu_sub = fmu.add_subparsers(dest="fmu", required=True)

@@ -3,7 +3,9 @@ over time (issue 13: a 10⁶-step run in flat memory)."""
 
 from __future__ import annotations
 
+import multiprocessing
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -54,13 +56,22 @@ def soak_one(steps: int, in_process: bool, folder: Path) -> dict[str, Any]:
     return row
 
 
+def _in_fresh_process(steps: int, in_process: bool, folder: Path) -> dict[str, Any]:
+    # A peak RSS is the process's high-water mark since it started: each run gets a fresh
+    # interpreter, or the distributed orchestrator's peak would be the in-process run's.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+        return pool.submit(soak_one, steps, in_process, folder).result()
+
+
 def bench_soak(steps: int = 1_000_000, distributed: bool = True) -> dict[str, Any]:
-    """The soak run in-process and (unless ``distributed`` is False) distributed."""
+    """The soak run in-process and (unless ``distributed`` is False) distributed, each in a
+    process of its own."""
     with tempfile.TemporaryDirectory(prefix="cosim-soak-") as tmp:
         folder = Path(tmp)
-        result: dict[str, Any] = {"in_process": soak_one(steps, True, folder)}
+        result: dict[str, Any] = {"in_process": _in_fresh_process(steps, True, folder)}
         if distributed:
-            result["distributed"] = soak_one(steps, False, folder)
+            result["distributed"] = _in_fresh_process(steps, False, folder)
     return result
 
 

@@ -41,6 +41,7 @@ class RecordSpill:
         self.path = Path(path)
         self._file = open(self.path, "ab")  # noqa: SIM115 - closed in close()
         self._pack = msgpack.Packer(use_bin_type=True).pack
+        self.size = self._file.tell()  # bytes on disk, through the last complete batch
 
     def extend(self, records) -> None:
         write = self._file.write
@@ -48,6 +49,7 @@ class RecordSpill:
         for channel, k, data in records:
             write(pack((channel, k, data)))
         self._file.flush()
+        self.size = self._file.tell()
 
     def close(self) -> None:
         if not self._file.closed:
@@ -58,9 +60,11 @@ class RecordSpill:
         self.path.unlink(missing_ok=True)
 
 
-def read_spill(path: Path):
-    """The (channel, step, bytes) records of a spill file; a torn last record is ignored."""
+def read_spill(path: Path, start: int = 0):
+    """The (channel, step, bytes) records of a spill file from byte ``start`` (a size the
+    spill had after a batch); a torn last record is ignored."""
     with open(path, "rb") as stream:
+        stream.seek(start)
         unpacker = msgpack.Unpacker(stream, raw=False, use_list=False)
         try:
             for item in unpacker:

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,11 @@ _VANISH_GRACE = 0.3
 _STALL_WATCH_AFTER = 1.0
 _ABORT_FLUSH_HEALTHY = 10.0
 _EXIT_REPORT_GRACE = 1.0
+# Recorded batches are turned into MCAP during the run in slices of this many seconds of
+# the orchestrator's loop, only while every participant is over half a grant window ahead
+# of needing a new grant; at most BACKLOG_LIMIT records wait in memory for it.
+_CONVERT_SLICE = 0.01
+BACKLOG_LIMIT = 100_000
 _STATUS_QUERY_PERIOD = 0.25
 _STATUS_QUERY_TIMEOUT = 0.5
 # Silence is blamed only after this many status queries in a row went unanswered, as well as
@@ -140,12 +146,22 @@ class Orchestrator:
         self.peers = {name: _Peer(name) for name in exp.participants}
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.outcome = RunOutcome()
-        # Record batches go straight to the spill file as they arrive and are read back
-        # from it when the run is over: the orchestrator's memory does not grow with the run
-        # (it held every batch before: ~2.3 KB a step), and the decoding still happens after
-        # the stepping, off the participants' two cores.
+        # Record batches go straight to the spill file as they arrive: if the orchestrator
+        # is killed, `cosim recover` rebuilds the recording from it; its memory does not
+        # grow with the run (it held every batch before: ~2.3 KB a step).
         self.spill = RecordSpill(folder / SPILL_NAME)
         self.spill_failed = False
+        # Spilled batches are also kept here until the step loop, while the participants
+        # are well inside their grant, turns them into MCAP: a run that ends (or fails) then
+        # has only the last of them left to convert. [0, converted_upto) of the spill is in
+        # the MCAP; past BACKLOG_LIMIT records the rest waits in the spill instead.
+        self.convert_while_stepping = exp.mode == "lockstep" and exp.grant_window >= 16
+        self.backlog: deque[tuple[tuple, int]] = deque()
+        self.backlog_records = 0
+        self.backlog_dropped = False
+        self.converted_upto = 0
+        self.malformed_records = 0
+        self.record_error: OSError | None = None
         # messages refused by reason (summary.json "rejected_messages"), and when each reason
         # was last logged
         self.rejected: dict[str, int] = {}
@@ -304,6 +320,8 @@ class Orchestrator:
                     self.spill_failed = True
                     self.outcome.abort(f"cannot write {self.spill.path}: {os_reason(err)}; "
                                        "the run stopped")
+                else:
+                    self._keep_for_conversion(body.records)
             if body.k > peer.done:
                 peer.done = body.k
             if body.final:
@@ -594,6 +612,8 @@ class Orchestrator:
             self._drain(timeout)
             previous = self.min_done
             self._update_progress()
+            if self.backlog and self.grant - self.min_done > self.window // 2:
+                self._convert_backlog(time.monotonic() + _CONVERT_SLICE)
             if realtime and self.min_done > previous:
                 self._track_realtime(t0, previous)
             if all(p.final for p in self.peers.values()):
@@ -778,25 +798,62 @@ class Orchestrator:
         self._write_records()
         return outcome
 
+    def _keep_for_conversion(self, records: tuple) -> None:
+        if not self.convert_while_stepping or self.backlog_dropped:
+            return
+        self.backlog.append((records, self.spill.size))
+        self.backlog_records += len(records)
+        if self.backlog_records > BACKLOG_LIMIT:
+            # conversion fell behind: memory stays flat, the rest is read from the spill
+            self.backlog.clear()
+            self.backlog_records = 0
+            self.backlog_dropped = True
+
+    def _convert_backlog(self, until: float) -> None:
+        """Turn spilled batches into MCAP until the monotonic time ``until``."""
+        try:
+            while self.backlog and time.monotonic() < until:
+                records, spill_size = self.backlog.popleft()
+                self.backlog_records -= len(records)
+                self._add_records(records)
+                self.converted_upto = spill_size
+        except OSError as err:
+            self.record_error = err
+            self.backlog.clear()
+            self.backlog_dropped = True
+            # the reason is run._fail_on_write's, once _write_records raises DiskWriteError
+            self.outcome.abort("", status="failed")
+
+    def _add_records(self, records) -> None:
+        add = self.recorder.add
+        for channel, k, data in records:
+            try:
+                body = messages.decode(data).body
+            except messages.DecodeError:
+                self.malformed_records += 1
+                continue
+            add(channel, k, body)
+
     def _write_records(self) -> None:
         # The MCAP is complete once the recorder closes; run.execute removes the spill then.
         try:
             self.spill.close()
         except OSError:
             self.spill_failed = True  # its last buffered bytes are lost; what is on disk reads
-        bad = 0
+        part = self.recorder.path.name + ".part"
+        if self.record_error is not None:
+            raise DiskWriteError(part, self.record_error, self.outcome)
         try:
-            for channel, k, data in read_spill(self.spill.path):
-                try:
-                    body = messages.decode(data).body
-                except messages.DecodeError:
-                    bad += 1
-                    continue
-                self.recorder.add(channel, k, body)
+            if self.spill_failed or self.backlog_dropped or not self.convert_while_stepping:
+                self._add_records(read_spill(self.spill.path, self.converted_upto))
+            else:
+                while self.backlog:
+                    self._add_records(self.backlog.popleft()[0])
         except OSError as err:
-            raise DiskWriteError(self.recorder.path.name + ".part", err, self.outcome) from None
-        if bad:
-            self.outcome.notes.append(f"{bad} recorded messages were malformed and left out")
+            raise DiskWriteError(part, err, self.outcome) from None
+        if self.malformed_records:
+            self.outcome.notes.append(
+                f"{self.malformed_records} recorded messages were malformed and left out")
 
 
 def lag_distribution(lags: array.array, step_wall: float) -> dict[str, float]:

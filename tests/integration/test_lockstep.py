@@ -148,3 +148,27 @@ def test_two_concurrent_runs_do_not_see_each_other(tmp_path, cli):
         for info in summary["participants"].values():
             assert info["foreign"] == 0
             assert not pid_alive(info["pid"])
+
+
+@pytest.mark.parametrize("backlog_limit", [10, 1_000_000], ids=["spill", "memory"])
+def test_records_converted_while_stepping_or_read_back_from_the_spill_are_the_same(
+        tmp_path, monkeypatch, backlog_limit):
+    # The orchestrator turns record batches into MCAP during the run; past its backlog
+    # limit the rest is read back from recording.spill. Either way: the in-process values.
+    from cosim.orchestrator import distributed
+
+    monkeypatch.setattr(distributed, "BACKLOG_LIMIT", backlog_limit)
+    converted = []
+    convert = distributed.Orchestrator._convert_backlog
+
+    def counting(self, until):
+        converted.append(len(self.backlog))
+        convert(self, until)
+
+    monkeypatch.setattr(distributed.Orchestrator, "_convert_backlog", counting)
+    path = arm_experiment(tmp_path, steps=2000)
+    _, dist, _ = run(path, tmp_path, "dist")
+    _, local, _ = run(path, tmp_path, "local", in_process=True)
+    same_values(dist, local)
+    if backlog_limit == 1_000_000:
+        assert converted, "nothing was converted while stepping"

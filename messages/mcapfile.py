@@ -379,17 +379,14 @@ def _inner_records(records: bytes, batch: Batch, where: str) -> None:
         pos = end
 
 
-def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Batch]:
-    """The data section of an MCAP file, one Batch per chunk, in file order.
-
-    Holds one chunk at a time. Raises McapFormatError on bad magic, a torn record, a chunk
-    whose CRC or size does not match, or a file that ends before its Data End record.
-    """
+def _data_section(stream: BinaryIO) -> Iterator[tuple[int, bytes, bytes, str]]:
+    """(opcode, header bytes, content, where) of each record from the leading magic through
+    the Data End record, which is the last one yielded; the magic itself is checked, not
+    yielded. Raises McapFormatError when the file is torn before Data End."""
     head = stream.read(8)
     if head != MAGIC:
         raise McapFormatError(f"not an MCAP file: it starts with {head[:8]!r}")
     offset = 8
-    loose = Batch()  # messages, channels and schemas written outside chunks
     while True:
         header = stream.read(9)
         if len(header) < 9:
@@ -401,7 +398,22 @@ def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Ba
         if len(content) < length:
             raise McapFormatError(f"{where}: {length} bytes announced, {len(content)} in the "
                                   "file (truncated?)")
+        if op == OP_FOOTER:
+            raise McapFormatError(f"{where}: the footer comes before any Data End record")
         offset += 9 + length
+        yield op, header, content, where
+        if op == OP_DATA_END:
+            return
+
+
+def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Batch]:
+    """The data section of an MCAP file, one Batch per chunk, in file order.
+
+    Holds one chunk at a time. Raises McapFormatError on bad magic, a torn record, a chunk
+    whose CRC or size does not match, or a file that ends before its Data End record.
+    """
+    loose = Batch()  # messages, channels and schemas written outside chunks
+    for op, header, content, where in _data_section(stream):
         if op == OP_CHUNK:
             if loose.messages or loose.channels or loose.schemas:
                 yield loose
@@ -409,13 +421,9 @@ def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Ba
             yield _chunk_batch(content, where, validate_crcs)
         elif op in (OP_MESSAGE, OP_CHANNEL, OP_SCHEMA):
             _inner_records(header + content, loose, where)
-        elif op == OP_DATA_END:
-            if loose.messages or loose.channels or loose.schemas:
-                yield loose
-            return
-        elif op == OP_FOOTER:
-            raise McapFormatError(f"{where}: the footer comes before any Data End record")
         # any other record (header, message index, metadata, attachment) carries no messages
+    if loose.messages or loose.channels or loose.schemas:
+        yield loose
 
 
 def _chunk_batch(content: bytes, where: str, validate_crc: bool) -> Batch:
@@ -494,28 +502,13 @@ def count_checked_messages(stream: BinaryIO) -> int:
     message written outside a chunk), so no message is parsed. Raises McapFormatError when a
     CRC does not match or the data section is torn.
     """
-    head = stream.read(8)
-    if head != MAGIC:
-        raise McapFormatError(f"not an MCAP file: it starts with {head[:8]!r}")
-    crc = zlib.crc32(head)
-    offset, count = 8, 0
-    while True:
-        header = stream.read(9)
-        if len(header) < 9:
-            raise McapFormatError(f"the file ends at offset {offset} before its Data End "
-                                  "record (truncated?)")
-        op, length = _RECORD.unpack(header)
-        content = stream.read(length)
-        where = f"record at offset {offset}"
-        if len(content) < length:
-            raise McapFormatError(f"{where}: {length} bytes announced, {len(content)} in the "
-                                  "file (truncated?)")
-        offset += 9 + length
+    crc, count = zlib.crc32(MAGIC), 0
+    for op, header, content, where in _data_section(stream):
         if op == OP_DATA_END:
             (expected,) = _U32.unpack_from(content, 0)
             if expected and expected != crc:
                 raise McapFormatError(f"{where}: the data section's CRC does not match")
-            return count
+            break
         crc = zlib.crc32(content, zlib.crc32(header, crc))
         if op == OP_CHUNK:
             _chunk_records(content, where, validate_crc=True)
@@ -524,5 +517,4 @@ def count_checked_messages(stream: BinaryIO) -> int:
             count += n // 16  # (log_time, offset) pairs
         elif op == OP_MESSAGE:
             count += 1
-        elif op == OP_FOOTER:
-            raise McapFormatError(f"{where}: the footer comes before any Data End record")
+    return count

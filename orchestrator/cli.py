@@ -254,6 +254,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from cosim.messages.mcapfile import McapFormatError
     from cosim.orchestrator.plots import plot_run
 
     run = Path(args.run)
@@ -267,6 +268,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     except ExperimentError as err:
         print(f"error: cannot read the run's experiment: {err}", file=sys.stderr)
         return 2
+    except McapFormatError as err:
+        print(f"error: {run / 'recording.mcap'} cannot be read: {err}", file=sys.stderr)
+        return 1
     out = Path(args.out) if args.out else run
     for name in drawn.values():
         print(f"wrote {out / name}")

@@ -50,3 +50,17 @@ def test_cosim_plot_writes_each_format(motor_run, tmp_path, capsys, fmt):
 def test_cosim_plot_refuses_a_folder_that_is_no_run(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     assert "is not a run folder" in capsys.readouterr().err
+
+
+def test_cosim_plot_names_a_torn_recording_without_a_traceback(motor_run, tmp_path, capsys):
+    import shutil
+
+    run, _ = motor_run
+    torn = tmp_path / "torn"
+    shutil.copytree(run, torn)
+    data = (torn / "recording.mcap").read_bytes()
+    (torn / "recording.mcap").write_bytes(data[: len(data) // 2])
+    assert main(["plot", str(torn)]) == 1
+    err = capsys.readouterr().err
+    assert f"error: {torn / 'recording.mcap'} cannot be read: " in err
+    assert "truncated?" in err and "Traceback" not in err

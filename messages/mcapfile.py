@@ -116,8 +116,15 @@ class McapWriter:
         self._position += len(data)
         self._crc = zlib.crc32(data, self._crc)
 
+    def _check_open(self) -> None:
+        if self._finished:
+            raise ValueError("the MCAP file is finished: nothing more can be added")
+
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._check_open()
         schema_id = len(self._schemas) + 1  # 0 means "no schema"
+        if schema_id > 0xFFFF:
+            raise ValueError("an MCAP file holds at most 65,535 schemas")
         record = _record(OP_SCHEMA, _U16.pack(schema_id) + _string(name) + _string(encoding)
                          + _U32.pack(len(data)) + data)
         self._schemas[schema_id] = record
@@ -126,9 +133,12 @@ class McapWriter:
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
                          metadata: Mapping[str, str] | None = None) -> int:
+        self._check_open()
         channel_id = len(self._channels) + 1
         if channel_id > 0xFFFF:
             raise ValueError("an MCAP file holds at most 65,535 channels")
+        if schema_id != 0 and schema_id not in self._schemas:
+            raise ValueError(f"schema {schema_id} was never registered")
         record = _record(OP_CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id)
                          + _string(topic) + _string(message_encoding)
                          + _string_map(metadata or {}))
@@ -138,6 +148,7 @@ class McapWriter:
         return channel_id
 
     def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
+        self._check_open()
         record = _record(OP_METADATA, _string(name) + _string_map(metadata))
         self._flush_chunk()  # metadata lives in the data section, outside chunks
         offset = self._position
@@ -148,16 +159,21 @@ class McapWriter:
     def add_message(self, channel_id: int, log_time: int, data: bytes,
                     publish_time: int | None = None, sequence: int = 0) -> None:
         chunk = self._chunk
-        records = chunk.records
-        offset = len(records)
-        records += _MESSAGE.pack(OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence,
-                                 log_time, log_time if publish_time is None else publish_time)
-        records += data
         index = chunk.index.get(channel_id)
         if index is None:
+            self._check_open()
             if channel_id not in self._channels:
                 raise ValueError(f"channel {channel_id} was never registered")
             index = chunk.index[channel_id] = []
+        # checked before anything is appended: a refused message leaves the chunk whole
+        head = _MESSAGE.pack(OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence,
+                             log_time, log_time if publish_time is None else publish_time)
+        if type(data) is not bytes:
+            data = bytes(data)  # a str raises TypeError here, before the chunk changes
+        records = chunk.records
+        offset = len(records)
+        records += head
+        records += data
         index += (log_time, offset)
         if chunk.messages == 0:
             chunk.start = chunk.end = log_time
@@ -305,6 +321,8 @@ def _read_string(buf: memoryview | bytes, pos: int, where: str) -> tuple[str, in
 def _read_map(buf: memoryview | bytes, pos: int, where: str) -> tuple[dict[str, str], int]:
     (n,) = _U32.unpack_from(buf, pos)
     end = pos + 4 + n
+    if end > len(buf):
+        raise McapFormatError(f"{where}: a map runs past its record")
     out: dict[str, str] = {}
     pos += 4
     while pos < end:
@@ -327,19 +345,30 @@ def _parse_schema(content: memoryview | bytes, where: str) -> Schema:
     name, pos = _read_string(content, 2, where)
     encoding, pos = _read_string(content, pos, where)
     (n,) = _U32.unpack_from(content, pos)
+    if pos + 4 + n > len(content):
+        raise McapFormatError(f"{where}: a schema's data runs past its record")
     return Schema(schema_id, name, encoding, bytes(content[pos + 4:pos + 4 + n]))
 
 
 def _decompress(compression: str, data: bytes, size: int, where: str) -> bytes:
     if compression == "":
         return data
+    # Never more than the chunk says plus one byte, whatever its frames claim: a corrupt
+    # or hostile chunk cannot make the reader allocate more than the size it announces.
     try:
         if compression == "zstd":
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+            declared = zstandard.frame_content_size(data)
+            if declared not in (-1, size):
+                raise McapFormatError(f"{where}: the chunk's zstd frame holds {declared} bytes, "
+                                      f"its header says {size}")
+            with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as reader:
+                return reader.read(size + 1)
         if compression == "lz4":
             import lz4.frame  # only files from other writers use it; the mcap package needs it
 
-            return lz4.frame.decompress(data)
+            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    except McapFormatError:
+        raise
     except ImportError:
         raise McapFormatError(f"{where}: lz4 chunks need the lz4 package") from None
     except Exception as err:  # zstd and lz4 raise their own error types
@@ -380,9 +409,12 @@ def _inner_records(records: bytes, batch: Batch, where: str) -> None:
 
 
 def _data_section(stream: BinaryIO) -> Iterator[tuple[int, bytes, bytes, str]]:
-    """(opcode, header bytes, content, where) of each record from the leading magic through
-    the Data End record, which is the last one yielded; the magic itself is checked, not
-    yielded. Raises McapFormatError when the file is torn before Data End."""
+    """(opcode, header bytes, content, where) of each record after the leading magic through
+    the Data End record, the last one yielded (a file without one, header then footer,
+    ends at its footer). Raises McapFormatError when the file is torn before that."""
+    start = stream.tell()
+    size = stream.seek(0, 2) - start
+    stream.seek(start)
     head = stream.read(8)
     if head != MAGIC:
         raise McapFormatError(f"not an MCAP file: it starts with {head[:8]!r}")
@@ -393,17 +425,23 @@ def _data_section(stream: BinaryIO) -> Iterator[tuple[int, bytes, bytes, str]]:
             raise McapFormatError(f"the file ends at offset {offset} before its Data End "
                                   "record (truncated?)")
         op, length = _RECORD.unpack(header)
-        content = stream.read(length)
         where = f"record at offset {offset}"
-        if len(content) < length:
-            raise McapFormatError(f"{where}: {length} bytes announced, {len(content)} in the "
-                                  "file (truncated?)")
+        if length > size - offset - 9:  # checked before reading: lengths can be anything
+            raise McapFormatError(f"{where}: {length} bytes announced, "
+                                  f"{max(0, size - offset - 9)} left in the file (truncated?)")
         if op == OP_FOOTER:
-            raise McapFormatError(f"{where}: the footer comes before any Data End record")
+            if offset + 9 + length + 8 == size:  # no Data End: the spec's smallest files
+                return
+            raise McapFormatError(f"{where}: a footer before the end of the file")
+        content = stream.read(length)
         offset += 9 + length
         yield op, header, content, where
         if op == OP_DATA_END:
             return
+
+
+def _short_record(err: struct.error) -> McapFormatError:
+    return McapFormatError(f"a record is shorter than its fields ({err})")
 
 
 def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Batch]:
@@ -414,14 +452,20 @@ def read_batches(stream: BinaryIO, *, validate_crcs: bool = True) -> Iterator[Ba
     """
     loose = Batch()  # messages, channels and schemas written outside chunks
     for op, header, content, where in _data_section(stream):
-        if op == OP_CHUNK:
-            if loose.messages or loose.channels or loose.schemas:
-                yield loose
-                loose = Batch()
-            yield _chunk_batch(content, where, validate_crcs)
-        elif op in (OP_MESSAGE, OP_CHANNEL, OP_SCHEMA):
-            _inner_records(header + content, loose, where)
-        # any other record (header, message index, metadata, attachment) carries no messages
+        try:
+            if op == OP_CHUNK:
+                if loose.messages or loose.channels or loose.schemas:
+                    yield loose
+                    loose = Batch()
+                batch = _chunk_batch(content, where, validate_crcs)
+            elif op in (OP_MESSAGE, OP_CHANNEL, OP_SCHEMA):
+                _inner_records(header + content, loose, where)
+                continue
+            else:  # header, message index, metadata, attachment: no messages in them
+                continue
+        except struct.error as err:
+            raise _short_record(err) from None
+        yield batch
     if loose.messages or loose.channels or loose.schemas:
         yield loose
 
@@ -455,6 +499,13 @@ def read_statistics(stream: BinaryIO) -> Statistics | None:
     """The Statistics record of the summary, found through the footer; None when the file
     has no summary or no statistics. Raises McapFormatError when the end of the file is not
     a footer and magic (a torn or truncated file) or the summary's CRC does not match."""
+    try:
+        return _read_statistics(stream)
+    except struct.error as err:
+        raise _short_record(err) from None
+
+
+def _read_statistics(stream: BinaryIO) -> Statistics | None:
     stream.seek(0, 2)
     size = stream.tell()
     if size < 8 + _FOOTER_SIZE + 8:
@@ -494,27 +545,52 @@ def read_statistics(stream: BinaryIO) -> Statistics | None:
     return None
 
 
+def _count_messages(records: bytes, where: str) -> int:
+    """Message records among a chunk's records, by their headers alone."""
+    pos, count, size = 0, 0, len(records)
+    while pos < size:
+        if pos + 9 > size:
+            raise McapFormatError(f"{where}: a record header is cut off at offset {pos}")
+        op, length = _RECORD.unpack_from(records, pos)
+        count += op == OP_MESSAGE
+        pos += 9 + length
+    if pos != size:
+        raise McapFormatError(f"{where}: the last record runs past the chunk")
+    return count
+
+
 def count_checked_messages(stream: BinaryIO) -> int:
     """The number of messages in an MCAP file, every byte of its data section checked.
 
     The data section's CRC (in its Data End record) and every chunk's CRC are checked, and
     messages are counted through the message index records after each chunk (plus any
-    message written outside a chunk), so no message is parsed. Raises McapFormatError when a
-    CRC does not match or the data section is torn.
+    message written outside a chunk), so no message is parsed; a chunk without message
+    indexes (other writers may omit them) is counted by its record headers. Raises
+    McapFormatError when a CRC does not match or the data section is torn.
     """
     crc, count = zlib.crc32(MAGIC), 0
-    for op, header, content, where in _data_section(stream):
-        if op == OP_DATA_END:
-            (expected,) = _U32.unpack_from(content, 0)
-            if expected and expected != crc:
-                raise McapFormatError(f"{where}: the data section's CRC does not match")
-            break
-        crc = zlib.crc32(content, zlib.crc32(header, crc))
-        if op == OP_CHUNK:
-            _chunk_records(content, where, validate_crc=True)
-        elif op == OP_MESSAGE_INDEX:
-            (n,) = _U32.unpack_from(content, 2)
-            count += n // 16  # (log_time, offset) pairs
-        elif op == OP_MESSAGE:
-            count += 1
+    unindexed: tuple[bytes, str] | None = None  # the last chunk, until its indexes show
+    try:
+        for op, header, content, where in _data_section(stream):
+            if op != OP_MESSAGE_INDEX and unindexed is not None:
+                count += _count_messages(*unindexed)
+                unindexed = None
+            if op == OP_DATA_END:
+                (expected,) = _U32.unpack_from(content, 0)
+                if expected and expected != crc:
+                    raise McapFormatError(f"{where}: the data section's CRC does not match")
+                break
+            crc = zlib.crc32(content, zlib.crc32(header, crc))
+            if op == OP_CHUNK:
+                unindexed = (_chunk_records(content, where, validate_crc=True), where)
+            elif op == OP_MESSAGE_INDEX:
+                unindexed = None
+                (n,) = _U32.unpack_from(content, 2)
+                count += n // 16  # (log_time, offset) pairs
+            elif op == OP_MESSAGE:
+                count += 1
+    except struct.error as err:
+        raise _short_record(err) from None
+    if unindexed is not None:
+        count += _count_messages(*unindexed)
     return count

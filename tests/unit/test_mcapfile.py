@@ -139,3 +139,120 @@ def test_the_message_count_comes_from_the_indexes_and_matches_the_statistics():
     data = _our_file(chunk_size=1000)
     assert count_checked_messages(io.BytesIO(data)) == read_statistics(
         io.BytesIO(data)).message_count == 500 + 500 - 500 // 3
+
+
+def _small_file() -> bytes:
+    stream = io.BytesIO()
+    writer = McapWriter(stream, chunk_size=120)
+    writer.add_metadata("cosim", {"a": "b"})
+    schema = writer.register_schema("S", "jsonschema", b"{}")
+    first = writer.register_channel("a", "json", schema, {"type": "T"})
+    for k in range(6):
+        writer.add_message(first, k, b'{"k":%d}' % k)
+    writer.finish()
+    return stream.getvalue()
+
+
+def _reference_unchunked() -> bytes:
+    stream = io.BytesIO()
+    writer = Writer(stream, use_chunking=False, enable_crcs=False)
+    writer.start()
+    channel = writer.register_channel("a", "json", writer.register_schema("s", "jsonschema",
+                                                                          b"{}"))
+    for k in range(3):
+        writer.add_message(channel, log_time=k, data=b"[%d]" % k, publish_time=k)
+    writer.finish()
+    return stream.getvalue()
+
+
+READERS = {
+    "read_batches": lambda stream: [batch.count() for batch in read_batches(stream)],
+    "read_statistics": read_statistics,
+    "count_checked_messages": count_checked_messages,
+}
+
+
+@pytest.mark.parametrize("source", [_small_file, _reference_unchunked])
+def test_torn_or_flipped_files_raise_only_the_format_error(source):
+    # every truncation and every byte flipped: whatever is wrong, one error type with a
+    # message (no struct.error, OverflowError, MemoryError or UnicodeDecodeError)
+    data = source()
+    variants = [data[:cut] for cut in range(len(data))]
+    for i in range(len(data)):
+        for flip in (0x01, 0x80, 0xFF):
+            changed = bytearray(data)
+            changed[i] ^= flip
+            variants.append(bytes(changed))
+    for variant in variants:
+        for name, read in READERS.items():
+            try:
+                read(io.BytesIO(variant))
+            except McapFormatError as err:
+                assert str(err), name
+
+
+def test_a_huge_announced_length_is_refused_before_reading():
+    data = bytearray(_small_file())
+    data[9:17] = (1 << 62).to_bytes(8, "little")  # the header record's length
+    with pytest.raises(McapFormatError, match="bytes announced"):
+        count_checked_messages(io.BytesIO(bytes(data)))
+
+
+def test_a_chunk_that_inflates_past_its_announced_size_is_refused():
+    import struct
+
+    import zstandard
+
+    stream = io.BytesIO()
+    writer = McapWriter(stream, compression="")
+    writer.finish()
+    bomb = zstandard.ZstdCompressor().compress(b"\0" * 5_000_000)  # ~200 bytes, 5 MB inside
+    content = (struct.pack("<QQQI", 0, 0, 10, 0) + struct.pack("<I", 4) + b"zstd"
+               + struct.pack("<Q", len(bomb)) + bomb)
+    data = stream.getvalue()
+    at = data.index(b"\x0f" + struct.pack("<Q", 4))  # before the Data End record
+    forged = data[:at] + struct.pack("<BQ", 0x06, len(content)) + content + data[at:]
+    with pytest.raises(McapFormatError, match="holds 5000000 bytes, its header says 10"):
+        list(read_batches(io.BytesIO(forged)))
+
+
+def test_a_refused_message_leaves_the_file_whole():
+    stream = io.BytesIO()
+    writer = McapWriter(stream)
+    channel = writer.register_channel("a", "json", 0)
+    writer.add_message(channel, 1, b"{}")
+    with pytest.raises(ValueError, match="never registered"):
+        writer.add_message(channel + 1, 2, b"{}")
+    with pytest.raises(TypeError):
+        writer.add_message(channel, 3, "not bytes")
+    with pytest.raises(ValueError, match="schema 42 was never registered"):
+        writer.register_channel("b", "json", 42)
+    writer.finish()
+    with pytest.raises(ValueError, match="finished"):
+        writer.add_message(channel, 4, b"{}")
+    data = stream.getvalue()
+    assert count_checked_messages(io.BytesIO(data)) == 1 == len(_reference_messages(data))
+
+
+def test_the_smallest_file_header_then_footer_is_empty():
+    stream = io.BytesIO()
+    writer = Writer(stream, use_summary_offsets=False, use_statistics=False,
+                    repeat_channels=False, repeat_schemas=False)
+    writer.start()
+    writer.finish()
+    data = stream.getvalue()
+    data = data[:data.index(b"\x0f")] + data[data.index(b"\x02", data.index(b"\x0f")):]
+    assert list(read_batches(io.BytesIO(data))) == []
+
+
+def test_chunks_without_message_indexes_are_counted_by_their_records():
+    from mcap.writer import IndexType
+
+    stream = io.BytesIO()
+    writer = Writer(stream, index_types=IndexType.NONE, chunk_size=256)
+    writer.start()
+    channel = writer.register_channel("a", "json", writer.register_schema("s", "j", b"{}"))
+    for k in range(50):
+        writer.add_message(channel, log_time=k, data=b"[%d]" % k, publish_time=k)
+    writer.finish()
+    assert count_checked_messages(io.BytesIO(stream.getvalue())) == 50

@@ -361,7 +361,8 @@ def _decompress(compression: str, data: bytes, size: int, where: str) -> bytes:
             if declared not in (-1, size):
                 raise McapFormatError(f"{where}: the chunk's zstd frame holds {declared} bytes, "
                                       f"its header says {size}")
-            with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as reader:
+            decompressor = zstandard.ZstdDecompressor()
+            with decompressor.stream_reader(data, read_across_frames=True) as reader:
                 return reader.read(size + 1)
         if compression == "lz4":
             import lz4.frame  # only files from other writers use it; the mcap package needs it

@@ -12,6 +12,7 @@ from typing import Any
 from benchmarks.lockstep import BENCH_EXPERIMENT
 from cosim.orchestrator.config import load_experiment
 from cosim.orchestrator.run import execute
+from cosim.services.runtime.memory import peak_rss_mb
 
 
 def _rates(pace: list[list[float]]) -> list[float]:
@@ -44,6 +45,8 @@ def soak_one(steps: int, in_process: bool, folder: Path) -> dict[str, Any]:
         "stepping_time_s": round(summary["stepping_time_s"], 1),
         "orchestrator_stepping_peak_rss_mb": round(summary["stepping_peak_rss_mb"], 1),
         "orchestrator_end_peak_rss_mb": round(summary["peak_rss_mb"], 1),
+        # after execute() returned: the summary's metrics and figures included
+        "orchestrator_process_peak_rss_mb": round(peak_rss_mb(), 1),
     }
     for name in ("plant", "controller"):
         info = summary["participants"].get(name, {})

@@ -511,6 +511,15 @@ def _cmd_bench_soak(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_abort(args: argparse.Namespace) -> int:
+    bench = _import_benchmark("abort")
+    if bench is None:
+        return 2
+    result = bench.bench_abort(steps=tuple(args.steps))
+    print(json.dumps(result, indent=2) if args.json else bench.format_table(result))
+    return 0
+
+
 def _cmd_bench_recording(args: argparse.Namespace) -> int:
     bench = _import_benchmark("recording")
     if bench is None:
@@ -759,6 +768,15 @@ def build_parser() -> argparse.ArgumentParser:
     bench_soak.add_argument("--in-process-only", action="store_true",
                             help="skip the distributed run (~5 min at 10^6 steps)")
     bench_soak.set_defaults(func=_cmd_bench_soak)
+
+    bench_abort = bench_sub.add_parser("abort", help="time from a participant's death to the "
+                                       "end of a distributed run, after N steps")
+    bench_abort.add_argument("--json", action="store_true", help="print the figures as JSON")
+    bench_abort.add_argument("--steps", type=_positive, nargs="+",
+                             default=[5_000, 20_000, 50_000],
+                             help="kill the controller after about this many steps, one run "
+                                  "each (default 5000 20000 50000)")
+    bench_abort.set_defaults(func=_cmd_bench_abort)
 
     bench_rec = bench_sub.add_parser("recording", help="µs per record to write, verify and "
                                      "read a recording: ours against the mcap package")

@@ -500,33 +500,30 @@ def _cmd_bench_law(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_bench_soak(args: argparse.Namespace) -> int:
-    bench = _import_benchmark("soak")
+def _table_bench(name: str, args: argparse.Namespace, measure) -> int:
+    """Run ``benchmarks.<name>`` through ``measure(module)``; print its table or JSON."""
+    bench = _import_benchmark(name)
     if bench is None:
         return 2
     # The runs' own start/stop chatter would bury the table.
     logging.getLogger("cosim").setLevel(logging.WARNING)
-    result = bench.bench_soak(steps=args.steps, distributed=not args.in_process_only)
+    result = measure(bench)
     print(json.dumps(result, indent=2) if args.json else bench.format_table(result))
     return 0
+
+
+def _cmd_bench_soak(args: argparse.Namespace) -> int:
+    return _table_bench("soak", args, lambda bench: bench.bench_soak(
+        steps=args.steps, distributed=not args.in_process_only))
 
 
 def _cmd_bench_abort(args: argparse.Namespace) -> int:
-    bench = _import_benchmark("abort")
-    if bench is None:
-        return 2
-    result = bench.bench_abort(steps=tuple(args.steps))
-    print(json.dumps(result, indent=2) if args.json else bench.format_table(result))
-    return 0
+    return _table_bench("abort", args, lambda bench: bench.bench_abort(steps=tuple(args.steps)))
 
 
 def _cmd_bench_recording(args: argparse.Namespace) -> int:
-    bench = _import_benchmark("recording")
-    if bench is None:
-        return 2
-    result = bench.bench_recording(count=args.records)
-    print(json.dumps(result, indent=2) if args.json else bench.format_table(result))
-    return 0
+    return _table_bench("recording", args,
+                        lambda bench: bench.bench_recording(count=args.records))
 
 
 def _cmd_bench_lockstep(args: argparse.Namespace) -> int:

@@ -459,18 +459,6 @@ def to_jsonable(body: object) -> dict:
     return {name: kind.to_json(getattr(body, name)) for name, kind in table}
 
 
-_F64 = np.dtype(np.float64)
-_ndarray = np.ndarray
-
-
-def _json_floats(x: object) -> object:
-    # tolist() gives Python floats, which orjson writes with the shortest repr that round-trips
-    # (measured faster than orjson's own numpy path for the short arrays of a step)
-    if type(x) is _ndarray and x.ndim == 1:
-        return x.tolist() if x.dtype == _F64 else x.astype(np.float64).tolist()
-    return np.asarray(x, dtype=np.float64).ravel().tolist()
-
-
 def _json_names(x: object) -> object:
     # orjson writes a tuple as an array; decoded names are always a tuple of str
     return x if type(x) is tuple else [str(n) for n in x]
@@ -480,9 +468,7 @@ def _make_json_writer(cls: type, table: tuple[tuple[str, Kind], ...]) -> Callabl
     namespace: dict = {"_dumps": orjson.dumps}
     items = []
     for name, kind in table:
-        namespace[f"_json_{name}"] = (_json_floats if isinstance(kind, Floats)
-                                      else _json_names if isinstance(kind, Names)
-                                      else kind.to_json)
+        namespace[f"_json_{name}"] = _json_names if isinstance(kind, Names) else kind.to_json
         items.append(f"{name!r}: _json_{name}(m.{name})")
     items.append("'k': k")
     fn = f"json_{cls.__name__}"

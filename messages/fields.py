@@ -112,8 +112,16 @@ def _ext(values: object) -> msgpack.ExtType:
     return _tuple_new(_ExtType, (ARRAY_EXT_CODE, _asarray(values, F8).tobytes()))
 
 
+_ndarray = np.ndarray
+_F64 = np.dtype(np.float64)
+
+
 def _j_floats(x: object) -> list:
-    # tolist() yields Python floats, whose JSON repr round-trips float64 exactly
+    # tolist() yields Python floats, whose JSON repr round-trips float64 exactly. A decoded
+    # field is already a 1-D float64 array: its tolist() alone (half the cost; the recorder
+    # runs this for every array of every record).
+    if type(x) is _ndarray and x.ndim == 1 and x.dtype == _F64:
+        return x.tolist()
     return np.asarray(x, dtype=np.float64).ravel().tolist()
 
 

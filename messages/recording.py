@@ -3,15 +3,15 @@
 Each channel is named after the port ("plant.state"); a message is the port's value with
 its producer step ``k`` added, logged at simulated time k·dt (nanoseconds), sequence k.
 JSON floats are written with the shortest text that reads back to the same float64, so
-finite values survive bit-exactly; non-finite values are written as null (JSON has no NaN) and read
-back as NaN.
+finite values survive bit-exactly; non-finite values are written as null (JSON has no NaN)
+and read back as NaN.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -84,22 +84,34 @@ def recover_spill(run_dir: Path, dt: float | None = None) -> Path:
     if dt is None:
         dt = _resolved_dt(run_dir)
     writer = RecordingWriter(run_dir / "recording.mcap", dt, {"recovered_from": SPILL_NAME})
-    bad = 0
+    decoder = RecordDecoder()
     try:
-        for channel, k, data in read_spill(spill):
-            try:
-                writer.add(channel, k, messages.decode(data).body)
-            except messages.DecodeError:
-                bad += 1
+        writer.add_many(decoder(read_spill(spill)))
     finally:
         writer.close()
-    if bad:
-        log.warning("%d malformed records left out of the recovered recording", bad)
+    if decoder.malformed:
+        log.warning("%d malformed records left out of the recovered recording",
+                    decoder.malformed)
     return run_dir / "recording.mcap"
 
 
-def _json_bytes(k: int, body: Any) -> bytes:
-    return messages.to_json_bytes(body, k)
+class RecordDecoder:
+    """Turns raw (channel, step, bytes) records into (channel, step, body), leaving out and
+    counting in ``malformed`` each whose bytes do not decode."""
+
+    def __init__(self) -> None:
+        self.malformed = 0
+
+    def __call__(self, records: Iterable[tuple[str, int, bytes]]
+                 ) -> Iterator[tuple[str, int, Any]]:
+        decode, failed = messages.decode, messages.DecodeError
+        for channel, k, data in records:
+            try:
+                body = decode(data).body
+            except failed:
+                self.malformed += 1
+                continue
+            yield channel, k, body
 
 
 class RecordingWriter:
@@ -137,16 +149,10 @@ class RecordingWriter:
         return cid
 
     def add(self, channel: str, k: int, body: Any) -> None:
-        cid = self._channels.get(channel)
-        if cid is None:
-            cid = self._channel(channel, type(body))
-        stamp = round(k * self.dt * 1e9)
-        self._writer.add_message(cid, stamp, messages.to_json_bytes(body, k),
-                                 sequence=k & 0xFFFFFFFF)
-        self.count += 1
+        self.add_many(((channel, k, body),))
 
     def add_many(self, items: Iterable[tuple[str, int, Any]]) -> None:
-        # add() inlined: this loop writes every record of an in-process run
+        # the one loop every record of a run goes through
         channels, dt, add_message = self._channels, self.dt, self._writer.add_message
         to_json, count = messages.to_json_bytes, 0
         try:

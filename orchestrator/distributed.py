@@ -25,7 +25,13 @@ import numpy as np
 import zenoh
 
 from cosim import messages
-from cosim.messages.recording import SPILL_NAME, RecordingWriter, RecordSpill, read_spill
+from cosim.messages.recording import (
+    SPILL_NAME,
+    RecordDecoder,
+    RecordingWriter,
+    RecordSpill,
+    read_spill,
+)
 from cosim.orchestrator.config import Experiment, to_toml
 from cosim.orchestrator.netprobe import LatencyProbe, probe_period
 from cosim.orchestrator.outcome import DiskWriteError, RunOutcome, print_failure
@@ -160,7 +166,7 @@ class Orchestrator:
         self.backlog_records = 0
         self.backlog_dropped = False
         self.converted_upto = 0
-        self.malformed_records = 0
+        self.decoder = RecordDecoder()  # counts the recorded messages that do not decode
         self.record_error: OSError | None = None
         # messages refused by reason (summary.json "rejected_messages"), and when each reason
         # was last logged
@@ -825,14 +831,7 @@ class Orchestrator:
             self.outcome.abort("", status="failed")
 
     def _add_records(self, records) -> None:
-        add = self.recorder.add
-        for channel, k, data in records:
-            try:
-                body = messages.decode(data).body
-            except messages.DecodeError:
-                self.malformed_records += 1
-                continue
-            add(channel, k, body)
+        self.recorder.add_many(self.decoder(records))
 
     def _write_records(self) -> None:
         # The MCAP is complete once the recorder closes; run.execute removes the spill then.
@@ -851,9 +850,9 @@ class Orchestrator:
                     self._add_records(self.backlog.popleft()[0])
         except OSError as err:
             raise DiskWriteError(part, err, self.outcome) from None
-        if self.malformed_records:
+        if self.decoder.malformed:
             self.outcome.notes.append(
-                f"{self.malformed_records} recorded messages were malformed and left out")
+                f"{self.decoder.malformed} recorded messages were malformed and left out")
 
 
 def lag_distribution(lags: array.array, step_wall: float) -> dict[str, float]:

@@ -496,17 +496,42 @@ def _chunk_records(content: bytes, where: str, validate_crc: bool) -> bytes:
     return records
 
 
+@dataclass(frozen=True)
+class ChunkSpan:
+    """A chunk index entry: where the chunk record starts and the log times it covers."""
+
+    offset: int
+    start_time: int
+    end_time: int
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a file's summary section says: its statistics, channels and chunk index."""
+
+    statistics: Statistics | None
+    channels: dict[int, Channel]
+    chunks: list[ChunkSpan]
+
+
 def read_statistics(stream: BinaryIO) -> Statistics | None:
     """The Statistics record of the summary, found through the footer; None when the file
     has no summary or no statistics. Raises McapFormatError when the end of the file is not
     a footer and magic (a torn or truncated file) or the summary's CRC does not match."""
+    summary = read_summary(stream)
+    return None if summary is None else summary.statistics
+
+
+def read_summary(stream: BinaryIO) -> Summary | None:
+    """The summary section, found through the footer; None when the file has none. Raises
+    McapFormatError as ``read_statistics`` does."""
     try:
-        return _read_statistics(stream)
+        return _read_summary(stream)
     except struct.error as err:
         raise _short_record(err) from None
 
 
-def _read_statistics(stream: BinaryIO) -> Statistics | None:
+def _read_summary(stream: BinaryIO) -> Summary | None:
     stream.seek(0, 2)
     size = stream.tell()
     if size < 8 + _FOOTER_SIZE + 8:
@@ -529,21 +554,54 @@ def _read_statistics(stream: BinaryIO) -> Statistics | None:
     if crc and zlib.crc32(tail[:-12], zlib.crc32(summary)) != crc:
         raise McapFormatError("the summary's CRC does not match")
     end = (summary_offset_start or footer_at) - summary_start
+    statistics: Statistics | None = None
+    channels: dict[int, Channel] = {}
+    chunks: list[ChunkSpan] = []
     pos = 0
     while pos < end:
         op, length = _RECORD.unpack_from(summary, pos)
+        content = summary[pos + 9:pos + 9 + length]
+        if len(content) != length:
+            raise McapFormatError(f"summary record at offset {summary_start + pos} runs past "
+                                  "the summary")
         if op == OP_STATISTICS:
-            content = summary[pos + 9:pos + 9 + length]
-            messages, _schemas, channels, _att, _meta, chunks = struct.unpack_from(
+            messages, _schemas, n_channels, _att, _meta, n_chunks = struct.unpack_from(
                 "<QHIIII", content, 0)
             counts: dict[int, int] = {}
             (n,) = _U32.unpack_from(content, 42)
             for i in range(n // 10):
                 channel_id, count = struct.unpack_from("<HQ", content, 46 + 10 * i)
                 counts[channel_id] = count
-            return Statistics(messages, channels, chunks, counts)
+            statistics = Statistics(messages, n_channels, n_chunks, counts)
+        elif op == OP_CHANNEL:
+            channel = _parse_channel(content, f"summary record at offset {summary_start + pos}")
+            channels[channel.id] = channel
+        elif op == OP_CHUNK_INDEX:
+            start_time, end_time, offset = struct.unpack_from("<QQQ", content, 0)
+            chunks.append(ChunkSpan(offset, start_time, end_time))
         pos += 9 + length
-    return None
+    return Summary(statistics, channels, chunks)
+
+
+def read_chunk(stream: BinaryIO, offset: int, *, validate_crcs: bool = True) -> Batch:
+    """The messages of the chunk record at ``offset`` (from a ChunkSpan), as a Batch."""
+    where = f"record at offset {offset}"
+    size = stream.seek(0, 2)
+    stream.seek(offset)
+    header = stream.read(9)
+    if len(header) < 9:
+        raise McapFormatError(f"{where}: the chunk index points past the end of the file")
+    op, length = _RECORD.unpack(header)
+    if op != OP_CHUNK:
+        raise McapFormatError(f"{where}: the chunk index points at a record of opcode "
+                              f"{op:#04x}, not a chunk")
+    if length > size - offset - 9:
+        raise McapFormatError(f"{where}: {length} bytes announced, "
+                              f"{max(0, size - offset - 9)} left in the file (truncated?)")
+    try:
+        return _chunk_batch(stream.read(length), where, validate_crcs)
+    except struct.error as err:
+        raise _short_record(err) from None
 
 
 def _count_messages(records: bytes, where: str) -> int:

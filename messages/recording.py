@@ -22,7 +22,14 @@ import orjson
 
 from cosim import messages
 from cosim.messages.errors import AuthorError
-from cosim.messages.mcapfile import McapFormatError, McapWriter, read_batches
+from cosim.messages.mcapfile import (
+    CHUNK_SIZE,
+    McapFormatError,
+    McapWriter,
+    read_batches,
+    read_chunk,
+    read_summary,
+)
 
 log = logging.getLogger("cosim.recording")
 
@@ -114,6 +121,10 @@ class RecordDecoder:
             yield channel, k, body
 
 
+# Uncompressed bytes per chunk of a recording (tests make it small to get many chunks).
+CHUNK_BYTES = CHUNK_SIZE
+
+
 class RecordingWriter:
     """Writes messages to recording.mcap as they come; ``close`` leaves a complete file."""
 
@@ -123,7 +134,7 @@ class RecordingWriter:
         # Written under a temporary name: recording.mcap exists only once it is complete.
         self._partial = self.path.with_name(self.path.name + ".part")
         self._file = open(self._partial, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = McapWriter(self._file, library="cosim")
+        self._writer = McapWriter(self._file, library="cosim", chunk_size=CHUNK_BYTES)
         if metadata:
             self._writer.add_metadata("cosim", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
@@ -269,12 +280,9 @@ class RecordingNotBuilt(AuthorError, FileNotFoundError):
     """A run folder holds only the spill of a run whose orchestrator died: recover it first."""
 
 
-def load_recording(path: str | Path) -> dict[str, Channel]:
-    """Every channel of a recording (a run folder or its recording.mcap) as numpy arrays.
-
-    Reading never writes: a folder whose orchestrator died before writing recording.mcap
-    holds only recording.spill, and RecordingNotBuilt says to run ``cosim recover``.
-    """
+def _recording_file(path: str | Path) -> Path:
+    """recording.mcap of a run folder (or the file itself); RecordingNotBuilt for a folder
+    that holds only the spill."""
     path = Path(path)
     if path.is_dir():
         if not (path / "recording.mcap").exists() and (path / SPILL_NAME).exists():
@@ -283,6 +291,16 @@ def load_recording(path: str | Path) -> dict[str, Channel]:
                 f"writing the recording: was the orchestrator killed?); `cosim recover {path}` "
                 "rebuilds the recording from it")
         path = path / "recording.mcap"
+    return path
+
+
+def load_recording(path: str | Path) -> dict[str, Channel]:
+    """Every channel of a recording (a run folder or its recording.mcap) as numpy arrays.
+
+    Reading never writes: a folder whose orchestrator died before writing recording.mcap
+    holds only recording.spill, and RecordingNotBuilt says to run ``cosim recover``.
+    """
+    path = _recording_file(path)
     builders: dict[str, _ChannelBuilder] = {}
     by_id: dict[int, _ChannelBuilder] = {}
     with open(path, "rb") as stream:
@@ -354,16 +372,17 @@ class _ChannelBuilder:
     def result(self) -> tuple[np.ndarray, dict[str, Any]]:
         self._flush()
         k = np.concatenate(self.steps) if self.steps else np.zeros(0, dtype=np.int64)
-        # stable, as the sort of rows by step it replaces: equal steps keep their order;
-        # rows already in step order (the usual case) are not copied again
-        in_order = bool(np.all(k[1:] >= k[:-1]))
-        order = None if in_order else np.argsort(k, kind="stable")
-        fields = {}
-        for name in list(self.chunks):
-            # one column at a time, its chunks let go once joined: the peak is the arrays
-            column = _joined(self.chunks.pop(name))
-            fields[name] = column if order is None else _reorder(column, order)
-        return (k if order is None else k[order]), fields
+        return _in_step_order(k, {name: _joined(self.chunks.pop(name))
+                                  for name in list(self.chunks)})
+
+
+def _in_step_order(k: np.ndarray, fields: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+    """(k, fields) sorted by step, stably, as the sort of rows by step it replaces: equal
+    steps keep their order; rows already in step order (the usual case) are not copied."""
+    if bool(np.all(k[1:] >= k[:-1])):
+        return k, fields
+    order = np.argsort(k, kind="stable")
+    return k[order], {name: _reorder(column, order) for name, column in fields.items()}
 
 
 def _joined(chunks: list[Any]) -> Any:
@@ -380,3 +399,134 @@ def _reorder(column: Any, order: np.ndarray) -> Any:
     if isinstance(column, np.ndarray):
         return column[order]
     return [column[i] for i in order]
+
+
+# Records per window of ``read_windows``: a few MB of arrays whatever the run's length.
+WINDOW_RECORDS = 1 << 16
+
+
+@dataclass
+class _Piece:
+    """One chunk's rows of one channel, in step order, with their log times."""
+
+    log_time: np.ndarray
+    k: np.ndarray
+    fields: dict[str, Any]
+
+
+def read_windows(path: str | Path, *, window_records: int = WINDOW_RECORDS
+                 ) -> Iterator[dict[str, Channel]]:
+    """The recording as consecutive windows of steps, each a dict of Channels as
+    ``load_recording`` gives for the whole (only the channels with rows in the window).
+
+    The windows do not overlap in steps and each channel's rows are in step order, so the
+    windows joined are ``load_recording``'s channels, while about ``window_records`` records
+    are held at a time. Chunks are read in the order of their first log time (the chunk
+    index); a window is handed out once no chunk still to read starts before its end.
+    A file without a summary (another writer's) is handed out whole, as one window.
+    """
+    path = _recording_file(path)
+    with open(path, "rb") as stream:
+        summary = read_summary(stream)
+        if summary is None or not summary.chunks or not summary.channels:
+            yield load_recording(path)
+            return
+        spans = sorted(summary.chunks, key=lambda span: (span.start_time, span.offset))
+        pending: dict[int, list[_Piece]] = {}
+        held = read = 0
+        for i, span in enumerate(spans):
+            batch = read_chunk(stream, span.offset)
+            for channel_id, data in batch.messages.items():
+                channel = summary.channels.get(channel_id)
+                if channel is None:
+                    raise McapFormatError(f"{path}: messages on channel {channel_id}, which "
+                                          "the summary does not define")
+                builder = _ChannelBuilder(channel.metadata.get("type", ""))
+                builder.add_rows(_json_rows(data, path))
+                k, fields = builder.result()
+                log_time = np.sort(np.array(batch.log_times[channel_id], dtype=np.uint64),
+                                   kind="stable")
+                pending.setdefault(channel_id, []).append(_Piece(log_time, k, fields))
+                held += len(data)
+                read += len(data)
+            last = i + 1 == len(spans)
+            if held >= window_records or last:
+                # every record logged before the next chunk's first log time has been read
+                bound = None if last else spans[i + 1].start_time
+                window, held = _window(summary.channels, pending, bound)
+                if window:
+                    yield window
+        counted = summary.statistics.message_count if summary.statistics else read
+        if counted != read:
+            raise McapFormatError(f"{path}: the chunks hold {read} messages, the statistics "
+                                  f"count {counted} (messages outside chunks?)")
+
+
+def _window(channels: Mapping[int, Any], pending: dict[int, list[_Piece]], bound: int | None
+            ) -> tuple[dict[str, Channel], int]:
+    """The pending rows logged before ``bound`` (all with None) as Channels; the rest stay
+    pending. Returns (window, records still pending)."""
+    out: dict[str, Channel] = {}
+    left = 0
+    for channel_id, pieces in list(pending.items()):
+        taken: list[_Piece] = []
+        kept: list[_Piece] = []
+        for piece in pieces:
+            if bound is None or piece.log_time[-1] < bound:
+                taken.append(piece)
+                continue
+            before = piece.log_time < bound
+            if before.any():
+                taken.append(_rows_where(piece, before))
+            kept.append(_rows_where(piece, ~before))
+        if kept:
+            pending[channel_id] = kept
+            left += sum(len(piece.k) for piece in kept)
+        else:
+            del pending[channel_id]
+        if not taken:
+            continue
+        k = np.concatenate([piece.k for piece in taken])
+        names = list(taken[0].fields)
+        k, fields = _in_step_order(k, {name: _joined([piece.fields[name] for piece in taken])
+                                       for name in names})
+        record = channels[channel_id]
+        message_type = record.metadata.get("type", "")
+        columns = _named_columns(fields) if message_type == "NamedVector" else {}
+        out[record.topic] = Channel(record.topic, message_type, k, fields, columns)
+    return out, left
+
+
+def channel_rows(channel: Channel, mask: np.ndarray) -> Channel:
+    """The rows of ``channel`` where ``mask`` is true, as a Channel of their own."""
+    fields = {name: (column[mask] if isinstance(column, np.ndarray)
+                     else [row for row, keep in zip(column, mask, strict=True) if keep])
+              for name, column in channel.fields.items()}
+    columns = _named_columns(fields) if channel.type == "NamedVector" else {}
+    return Channel(channel.name, channel.type, channel.k[mask], fields, columns)
+
+
+def joined_channels(parts: list[Channel]) -> Channel:
+    """Consecutive pieces of one channel (windows of ``read_windows``, in order) as one."""
+    first = parts[0]
+    fields = {name: _joined([part.fields[name] for part in parts]) for name in first.fields}
+    columns = _named_columns(fields) if first.type == "NamedVector" else {}
+    return Channel(first.name, first.type, np.concatenate([part.k for part in parts]),
+                   fields, columns)
+
+
+def recorded_rows(path: str | Path) -> int:
+    """The most messages any one channel of a recording holds (from its statistics; 0 when
+    the file has none)."""
+    with open(_recording_file(path), "rb") as stream:
+        summary = read_summary(stream)
+    if summary is None or summary.statistics is None:
+        return 0
+    return max(summary.statistics.channel_message_counts.values(), default=0)
+
+
+def _rows_where(piece: _Piece, mask: np.ndarray) -> _Piece:
+    fields = {name: (column[mask] if isinstance(column, np.ndarray)
+                     else [row for row, keep in zip(column, mask, strict=True) if keep])
+              for name, column in piece.fields.items()}
+    return _Piece(piece.log_time[mask], piece.k[mask], fields)

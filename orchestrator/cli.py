@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from cosim.messages.recording import SPILL_NAME
+from cosim.orchestrator.runfolder import os_reason
 from cosim.services.runtime.params import ExperimentError
 
 log = logging.getLogger("cosim")
@@ -229,7 +230,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
-    from cosim.messages.recording import load_recording, recover_spill
+    from cosim.messages.recording import read_windows, recover_spill
 
     run = Path(args.run)
     if not (run / SPILL_NAME).is_file():
@@ -241,15 +242,71 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         return 2
     try:
         written = recover_spill(run)
-        channels = load_recording(written)
+        topics, count, last = set(), 0, -1
+        for window in read_windows(written):
+            for channel in window.values():
+                topics.add(channel.name)
+                count += len(channel)
+                last = max(last, int(channel.k.max()))
     except OSError as err:
         print(f"error: cannot write {run / 'recording.mcap'}: {err.strerror or err}",
               file=sys.stderr)
         return 1
-    last = max((int(ch.k.max()) for ch in channels.values() if len(ch.k)), default=-1)
-    print(f"recovered {written}: {sum(len(ch.k) for ch in channels.values())} messages on "
-          f"{len(channels)} channels, up to step {last} (steps after the last report that "
-          "reached the orchestrator are lost)")
+    print(f"recovered {written}: {count} messages on {len(topics)} channels, up to step "
+          f"{last} (steps after the last report that reached the orchestrator are lost)")
+    return 0
+
+
+def _recorded_run_problem(run: Path) -> str | None:
+    """Why ``run`` is not a run folder with a recording to read, or None."""
+    if (run / SPILL_NAME).exists() and not (run / "recording.mcap").exists():
+        return (f"{run} has no recording.mcap, only {SPILL_NAME}; `cosim recover {run}` "
+                "rebuilds the recording first")
+    if not (run / "recording.mcap").exists() or not (run / "experiment.resolved.toml").exists():
+        return f"{run} is not a run folder (needs recording.mcap and experiment.resolved.toml)"
+    return None
+
+
+def _cmd_metrics(args: argparse.Namespace) -> int:
+    from cosim.messages.mcapfile import McapFormatError
+    from cosim.orchestrator.metrics import recording_metrics
+    from cosim.orchestrator.plots import run_experiment
+
+    run = Path(args.run)
+    problem = _recorded_run_problem(run)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    try:
+        metrics = recording_metrics(run_experiment(run), run)
+    except ExperimentError as err:
+        print(f"error: cannot read the run's experiment: {err}", file=sys.stderr)
+        return 2
+    except McapFormatError as err:
+        print(f"error: {run / 'recording.mcap'} cannot be read: {err}", file=sys.stderr)
+        return 1
+    print(json.dumps(metrics, indent=2, allow_nan=False, default=str))
+    if args.print_only:
+        return 0
+    summary_path = run / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (OSError, ValueError) as err:
+        print(f"error: cannot read {summary_path} ({err}); the metrics above are not saved",
+              file=sys.stderr)
+        return 1
+    summary.pop("metrics_not_computed", None)
+    summary["metrics"] = metrics
+    partial = summary_path.with_name(summary_path.name + ".part")
+    try:
+        partial.write_text(json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n")
+        partial.replace(summary_path)
+    except OSError as err:
+        partial.unlink(missing_ok=True)
+        print(f"error: cannot write {summary_path}: {os_reason(err)}; the metrics above are "
+              "not saved", file=sys.stderr)
+        return 1
+    print(f"wrote the metrics into {summary_path}", file=sys.stderr)
     return 0
 
 
@@ -258,9 +315,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from cosim.orchestrator.plots import plot_run
 
     run = Path(args.run)
-    if not (run / "recording.mcap").exists() or not (run / "experiment.resolved.toml").exists():
-        print(f"error: {run} is not a run folder (needs recording.mcap and "
-              "experiment.resolved.toml)", file=sys.stderr)
+    problem = _recorded_run_problem(run)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     try:
         drawn, skipped = plot_run(run, fmt=args.format, dpi=args.dpi,
@@ -675,6 +732,14 @@ def build_parser() -> argparse.ArgumentParser:
                              "orchestrator died, from its recording.spill")
     recover.add_argument("run", help="the run folder")
     recover.set_defaults(func=_cmd_recover)
+
+    metrics = sub.add_parser(
+        "metrics", help="compute a run's metrics from its recording and save them in its "
+        "summary.json (a run that did not complete ends without them)")
+    metrics.add_argument("run", help="run folder")
+    metrics.add_argument("--print-only", action="store_true",
+                         help="print the metrics, leave summary.json as it is")
+    metrics.set_defaults(func=_cmd_metrics)
 
     plot = sub.add_parser("plot", help="redraw a run's figures from its recording")
     plot.add_argument("run", help="run folder")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -12,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.messages.recording import Channel
+from cosim.messages.recording import WINDOW_RECORDS, Channel, read_windows
 from cosim.orchestrator.config import Experiment
 from cosim.services.controllers.kind import ControllerParams
 from cosim.services.human.guide import SquarePath
@@ -46,18 +47,18 @@ def resolved_params(exp: Experiment, participant: str) -> tuple[str, Any]:
     return part.kind, part.params
 
 
-def ee_not_reported(exp: Experiment, producer: str, actual: Channel) -> str | None:
+def ee_not_reported(exp: Experiment, producer: str, *, finite: bool) -> str | None:
     """Why ``producer``'s JointState carries no end-effector position, or None when it does.
 
     A kind reports one when its parameters name the site it reads (``ee_site``, as the
     MuJoCo plant does); the FMU kind maps only q, q̇ and τ to variables and fills ee_pos
     with a placeholder, which must not be read as a position. A non-finite ee_pos also
-    counts as not reported.
+    counts as not reported (``finite``: every recorded ee_pos is finite).
     """
     kind, params = resolved_params(exp, producer)
     if not getattr(params, "ee_site", None):
         return f"{producer} (kind {kind}) reports no end-effector position"
-    if len(actual) and not np.all(np.isfinite(actual["ee_pos"])):
+    if not finite:
         return f"{producer} reports a non-finite end-effector position"
     return None
 
@@ -111,54 +112,100 @@ def springs_of(exp: Experiment, controller: str) -> list[tuple[int, int, float]]
                                               strict=True) if k > 0.0 and m != lk]
 
 
-def tracking_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:
+class TrackingMetrics:
     """Per controller: joint RMSE / max error (rad, or m for a sliding joint) of the joints it
     tracks, named; for series elastic actuators the springs' deflections θ − q apart from
     the joint errors (a rotor's reference is its link's, so its "error" is the deflection);
-    end-effector RMSE / max / final error (m) where the plant reports an end-effector."""
-    out: dict[str, Any] = {}
-    for controller, dname, aname in tracking_pairs(exp):
-        if dname not in channels or aname not in channels:
-            continue
-        desired, actual = channels[dname], channels[aname]
-        k, i_d, i_a = aligned_steps(desired, actual)
-        if len(k) == 0:
-            continue
-        joints = joints_of(exp, controller, desired["q"].shape[1])
-        springs = springs_of(exp, controller)
-        tracked = [j for j in range(len(joints)) if j not in {m for m, _, _ in springs}]
-        err = desired["q"][i_d][:, tracked] - actual["q"][i_a][:, tracked]
-        entry: dict[str, Any] = {
-            "compared_steps": int(len(k)),
-            "joints": [joints[j].name for j in tracked],
-            "joint_rmse_rad": np.sqrt(np.mean(err**2, axis=0)).tolist(),
-            "joint_max_abs_error_rad": np.max(np.abs(err), axis=0).tolist(),
-        }
-        if any(joints[j].prismatic for j in tracked):
-            entry["joint_units"] = ["m" if joints[j].prismatic else "rad" for j in tracked]
-        if springs:
-            q = actual["q"]
-            deflection = np.stack([q[:, m] - n * q[:, lk] for m, lk, n in springs], axis=1)
-            entry["spring_deflection"] = {
-                "joints": [joints[lk].name for _, lk, _ in springs],
-                "definition": "motor-side angle minus link angle (rad)",
-                "mean_rad": np.mean(deflection, axis=0).tolist(),
-                "rms_rad": np.sqrt(np.mean(deflection**2, axis=0)).tolist(),
-                "max_abs_rad": np.max(np.abs(deflection), axis=0).tolist(),
+    end-effector RMSE / max / final error (m) where the plant reports an end-effector.
+
+    Fed a recording window by window (``feed``), it keeps only the per-step errors, so a
+    long run costs a few floats a step, not its channels; ``result`` reduces them as the
+    whole arrays would be.
+    """
+
+    def __init__(self, exp: Experiment) -> None:
+        self.exp = exp
+        self._pairs = tracking_pairs(exp)
+        self._errors: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
+        self._ee: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
+        self._deflections: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
+        self._ee_finite = {c: True for c, _, _ in self._pairs}
+        self._layout: dict[str, tuple[tuple[Joint, ...], list[tuple[int, int, float]],
+                                      list[int]]] = {}
+        # a producer that names no end-effector site has only a placeholder ee_pos
+        self._ee_kept = {c: ee_not_reported(exp, a.split(".", 1)[0], finite=True) is None
+                         for c, _, a in self._pairs}
+
+    def feed(self, channels: Mapping[str, Channel]) -> TrackingMetrics:
+        for controller, dname, aname in self._pairs:
+            desired, actual = channels.get(dname), channels.get(aname)
+            if actual is not None and len(actual):
+                self._ee_finite[controller] &= bool(np.all(np.isfinite(actual["ee_pos"])))
+            if desired is None or actual is None:
+                continue
+            if controller not in self._layout:
+                joints = joints_of(self.exp, controller, desired["q"].shape[1])
+                springs = springs_of(self.exp, controller)
+                tracked = [j for j in range(len(joints))
+                           if j not in {m for m, _, _ in springs}]
+                self._layout[controller] = (joints, springs, tracked)
+            _, springs, tracked = self._layout[controller]
+            if springs:
+                q = actual["q"]
+                self._deflections[controller].append(
+                    np.stack([q[:, m] - n * q[:, lk] for m, lk, n in springs], axis=1))
+            _, i_d, i_a = aligned_steps(desired, actual)
+            if len(i_d) == 0:
+                continue
+            self._errors[controller].append(
+                desired["q"][i_d][:, tracked] - actual["q"][i_a][:, tracked])
+            if self._ee_kept[controller]:
+                self._ee[controller].append(
+                    np.linalg.norm(desired["ee_pos"][i_d] - actual["ee_pos"][i_a], axis=1))
+        return self
+
+    def result(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for controller, _dname, aname in self._pairs:
+            if not self._errors[controller]:
+                continue
+            joints, springs, tracked = self._layout[controller]
+            err = np.concatenate(self._errors[controller])
+            entry: dict[str, Any] = {
+                "compared_steps": int(len(err)),
+                "joints": [joints[j].name for j in tracked],
+                "joint_rmse_rad": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+                "joint_max_abs_error_rad": np.max(np.abs(err), axis=0).tolist(),
             }
-        producer = aname.split(".", 1)[0]
-        missing = ee_not_reported(exp, producer, actual)
-        if missing:
-            entry["ee_not_reported"] = missing
-        else:
-            ee = np.linalg.norm(desired["ee_pos"][i_d] - actual["ee_pos"][i_a], axis=1)
-            entry.update({
-                "ee_rmse_m": float(np.sqrt(np.mean(ee**2))),
-                "ee_max_error_m": float(np.max(ee)),
-                "ee_final_error_m": float(ee[-1]),
-            })
-        out[controller] = entry
-    return out
+            if any(joints[j].prismatic for j in tracked):
+                entry["joint_units"] = ["m" if joints[j].prismatic else "rad" for j in tracked]
+            if springs:
+                deflection = np.concatenate(self._deflections[controller])
+                entry["spring_deflection"] = {
+                    "joints": [joints[lk].name for _, lk, _ in springs],
+                    "definition": "motor-side angle minus link angle (rad)",
+                    "mean_rad": np.mean(deflection, axis=0).tolist(),
+                    "rms_rad": np.sqrt(np.mean(deflection**2, axis=0)).tolist(),
+                    "max_abs_rad": np.max(np.abs(deflection), axis=0).tolist(),
+                }
+            producer = aname.split(".", 1)[0]
+            missing = ee_not_reported(self.exp, producer, finite=self._ee_finite[controller])
+            if missing:
+                entry["ee_not_reported"] = missing
+            else:
+                ee = np.concatenate(self._ee[controller])
+                entry.update({
+                    "ee_rmse_m": float(np.sqrt(np.mean(ee**2))),
+                    "ee_max_error_m": float(np.max(ee)),
+                    "ee_final_error_m": float(ee[-1]),
+                })
+            out[controller] = entry
+        return out
+
+
+def tracking_metrics(exp: Experiment, channels: Mapping[str, Channel]) -> dict[str, Any]:
+    """TrackingMetrics of a whole recording."""
+    return TrackingMetrics(exp).feed(channels).result()
 
 
 def distance_to_polygon(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -186,37 +233,63 @@ def guide_squares(exp: Experiment) -> dict[str, tuple[str, SquarePath]]:
     return out
 
 
-def square_path_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:
+class SquarePathMetrics:
     """Per guiding person: distance (m) of the actual end effector from the intended square
     (the sharp-cornered outline the hand aims along, ``distance_to_polygon``), per lap of
-    the path's period: mean, RMS and max; a last lap cut short by the run's end says so."""
-    out: dict[str, Any] = {}
-    for name, (aname, square) in guide_squares(exp).items():
-        actual = channels.get(aname)
-        if actual is None or len(actual) == 0:
-            continue
-        producer = aname.split(".", 1)[0]
-        missing = ee_not_reported(exp, producer, actual)
-        if missing:
-            out[name] = {"ee_not_reported": missing}
-            continue
-        t = actual.k * exp.dt
-        distance = distance_to_polygon(actual["ee_pos"], square.corners)
-        lap_of = np.floor(t / square.period_s + 1e-9).astype(int)
-        laps = []
-        for lap in np.unique(lap_of):
-            d = distance[lap_of == lap]
-            laps.append({
-                "lap": int(lap) + 1,
-                "complete": bool((lap + 1) * square.period_s <= exp.steps * exp.dt + 1e-9),
-                "samples": int(len(d)),
-                "mean_m": float(np.mean(d)),
-                "rms_m": float(np.sqrt(np.mean(d**2))),
-                "max_m": float(np.max(d)),
-            })
-        out[name] = {"channel": aname, "side_m": square.side, "period_s": square.period_s,
-                     "laps": laps}
-    return out
+    the path's period: mean, RMS and max; a last lap cut short by the run's end says so.
+    Fed window by window; keeps a distance and a time per step."""
+
+    def __init__(self, exp: Experiment) -> None:
+        self.exp = exp
+        self._guides = guide_squares(exp)
+        self._times: dict[str, list[np.ndarray]] = {name: [] for name in self._guides}
+        self._distances: dict[str, list[np.ndarray]] = {name: [] for name in self._guides}
+        self._finite = {name: True for name in self._guides}
+
+    def feed(self, channels: Mapping[str, Channel]) -> SquarePathMetrics:
+        for name, (aname, square) in self._guides.items():
+            actual = channels.get(aname)
+            if actual is None or len(actual) == 0:
+                continue
+            ee = actual["ee_pos"]
+            self._finite[name] &= bool(np.all(np.isfinite(ee)))
+            self._times[name].append(actual.k * self.exp.dt)
+            self._distances[name].append(distance_to_polygon(ee, square.corners))
+        return self
+
+    def result(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name, (aname, square) in self._guides.items():
+            if not self._times[name]:
+                continue
+            producer = aname.split(".", 1)[0]
+            missing = ee_not_reported(self.exp, producer, finite=self._finite[name])
+            if missing:
+                out[name] = {"ee_not_reported": missing}
+                continue
+            t = np.concatenate(self._times[name])
+            distance = np.concatenate(self._distances[name])
+            lap_of = np.floor(t / square.period_s + 1e-9).astype(int)
+            laps = []
+            for lap in np.unique(lap_of):
+                d = distance[lap_of == lap]
+                laps.append({
+                    "lap": int(lap) + 1,
+                    "complete": bool((lap + 1) * square.period_s
+                                     <= self.exp.steps * self.exp.dt + 1e-9),
+                    "samples": int(len(d)),
+                    "mean_m": float(np.mean(d)),
+                    "rms_m": float(np.sqrt(np.mean(d**2))),
+                    "max_m": float(np.max(d)),
+                })
+            out[name] = {"channel": aname, "side_m": square.side, "period_s": square.period_s,
+                         "laps": laps}
+        return out
+
+
+def square_path_metrics(exp: Experiment, channels: Mapping[str, Channel]) -> dict[str, Any]:
+    """SquarePathMetrics of a whole recording."""
+    return SquarePathMetrics(exp).feed(channels).result()
 
 
 def controller_settings(exp: Experiment) -> dict[str, Any]:
@@ -275,94 +348,258 @@ def _force_stats(force: np.ndarray) -> dict[str, float]:
     }
 
 
-def force_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
+def _first_names(channel: Channel) -> list[str]:
+    return list(channel["names"][0]) if channel.type == "NamedVector" else []
+
+
+class ForceMetrics:
     """Force statistics (N) of every recorded Wrench (norm of its force) and of every
     NamedVector carrying a ``force_n`` entry (a force sensor reading); where the reading also
-    carries ``target_force_n``, the mean, mean absolute and RMS error of force − target."""
-    out: dict[str, Any] = {}
-    for name, channel in sorted(channels.items()):
-        if len(channel) == 0:
-            continue
-        if channel.type == "Wrench":
-            stats = _force_stats(np.linalg.norm(channel["force"], axis=1))
-            out[name] = {"samples": len(channel), **stats}
-        elif channel.type == "NamedVector" and "force_n" in channel["names"][0]:
-            names = list(channel["names"][0])
-            values = channel["values"]
-            force = values[:, names.index("force_n")]
-            entry: dict[str, Any] = {"samples": len(channel), **_force_stats(force)}
-            if "target_force_n" in names:
-                error = force - values[:, names.index("target_force_n")]
+    carries ``target_force_n``, the mean, mean absolute and RMS error of force − target.
+    Fed window by window; keeps the force (and its error) per sample."""
+
+    def __init__(self) -> None:
+        self._forces: dict[str, list[np.ndarray]] = {}
+        self._errors: dict[str, list[np.ndarray]] = {}
+        self._names: dict[str, list[str]] = {}  # the entries of a channel's first message
+
+    def feed(self, channels: Mapping[str, Channel]) -> ForceMetrics:
+        for name, channel in channels.items():
+            if len(channel) == 0:
+                continue
+            if channel.type == "Wrench":
+                self._forces.setdefault(name, []).append(
+                    np.linalg.norm(channel["force"], axis=1))
+            elif channel.type == "NamedVector":
+                names = self._names.setdefault(name, _first_names(channel))
+                if "force_n" not in names:
+                    continue
+                values = channel["values"]
+                force = values[:, names.index("force_n")]
+                self._forces.setdefault(name, []).append(force)
+                if "target_force_n" in names:
+                    self._errors.setdefault(name, []).append(
+                        force - values[:, names.index("target_force_n")])
+        return self
+
+    def result(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in sorted(self._forces):
+            force = np.concatenate(self._forces[name])
+            entry: dict[str, Any] = {"samples": len(force), **_force_stats(force)}
+            if name in self._errors:
+                error = np.concatenate(self._errors[name])
                 entry["error_mean_n"] = float(np.mean(error))
                 entry["error_mean_abs_n"] = float(np.mean(np.abs(error)))
                 entry["error_rms_n"] = float(np.sqrt(np.mean(error**2)))
             out[name] = entry
-    return out
+        return out
+
+
+def force_metrics(channels: Mapping[str, Channel]) -> dict[str, Any]:
+    """ForceMetrics of a whole recording."""
+    return ForceMetrics().feed(channels).result()
 
 
 TORQUE_SUFFIX = "_torque_nm"
 
 
-def torque_metrics(channels: dict[str, Channel]) -> dict[str, Any]:
+class TorqueMetrics:
     """Torque statistics (N·m) of every NamedVector entry named ``*_torque_nm`` (the cuff's
     interaction torques and the elastic modules' readings of a leg): mean, RMS and max |τ|
-    per entry, keyed by channel and then by the entry's name without the suffix."""
-    out: dict[str, Any] = {}
-    for name, channel in sorted(channels.items()):
-        if len(channel) == 0 or channel.type != "NamedVector":
-            continue
-        names = list(channel["names"][0])
-        entries = {}
-        for i, entry in enumerate(names):
-            if entry.endswith(TORQUE_SUFFIX):
-                torque = channel["values"][:, i]
-                entries[entry[: -len(TORQUE_SUFFIX)]] = {
+    per entry, keyed by channel and then by the entry's name without the suffix. Fed window
+    by window; keeps those entries' columns."""
+
+    def __init__(self) -> None:
+        self._entries: dict[str, dict[str, tuple[int, list[np.ndarray]]]] = {}
+        self._samples: dict[str, int] = {}
+
+    def feed(self, channels: Mapping[str, Channel]) -> TorqueMetrics:
+        for name, channel in channels.items():
+            if len(channel) == 0 or channel.type != "NamedVector":
+                continue
+            entries = self._entries.get(name)
+            if entries is None:
+                entries = self._entries[name] = {
+                    entry[: -len(TORQUE_SUFFIX)]: (i, [])
+                    for i, entry in enumerate(_first_names(channel))
+                    if entry.endswith(TORQUE_SUFFIX)}
+            if not entries:
+                continue
+            self._samples[name] = self._samples.get(name, 0) + len(channel)
+            values = channel["values"]
+            for i, parts in entries.values():
+                parts.append(values[:, i])
+        return self
+
+    def result(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in sorted(self._entries):
+            entries = self._entries[name]
+            if not entries:
+                continue
+            stats = {}
+            for entry, (_, parts) in entries.items():
+                torque = np.concatenate(parts)
+                stats[entry] = {
                     "mean_nm": float(np.mean(torque)),
                     "rms_nm": float(np.sqrt(np.mean(torque**2))),
                     "max_abs_nm": float(np.max(np.abs(torque))),
                 }
-        if entries:
-            out[name] = {"samples": len(channel), **entries}
-    return out
+            out[name] = {"samples": self._samples[name], **stats}
+        return out
 
 
-def prediction_metrics(exp: Experiment, channels: dict[str, Channel]) -> dict[str, Any]:
-    """One-step prediction error of every participant that publishes ``prediction``
-    (q_next[j], var[j]) from a ``state`` input: against the state that actually followed,
-    next to the error of the constant-velocity guess q + q̇·dt as a yardstick."""
-    out: dict[str, Any] = {}
-    for name, part in exp.participants.items():
-        if "prediction" not in part.ports.outputs or "state" not in part.ports.inputs:
-            continue
-        link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
-        pred, seen = channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state")
-        actual = channels.get(link.key) if link else None
-        if pred is None or seen is None or actual is None:
-            continue
-        names = list(pred["names"][0])
-        n = sum(1 for x in names if x.startswith("q_next["))
-        values = pred["values"]
+def torque_metrics(channels: Mapping[str, Channel]) -> dict[str, Any]:
+    """TorqueMetrics of a whole recording."""
+    return TorqueMetrics().feed(channels).result()
+
+
+# How far back (steps) a prediction's source state is looked up across windows: a link
+# delay longer than this (65 s at 1 ms) leaves those predictions uncompared.
+PREDICTION_LOOKBACK_STEPS = 1 << 16
+
+
+class _PredictionTrack:
+    """One predicting participant's pairing of predictions with the states that followed."""
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self.seen_all = False  # its prediction, its input and the state channel were recorded
+        self.n: int | None = None
+        self.states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.last_state = -1
+        self.waiting: list[tuple[np.ndarray, int]] = []  # (prediction row, source step)
+        self.errors: list[np.ndarray] = []
+        self.guess_errors: list[np.ndarray] = []
+        self.stds: list[np.ndarray] = []
+
+    def feed(self, pred: Channel, seen: Channel, actual: Channel) -> None:
+        self.seen_all = True
+        if self.n is None:
+            self.n = sum(1 for x in pred["names"][0] if x.startswith("q_next["))
+        q, dq = actual["q"], actual["dq"]
+        for i, k in enumerate(actual.k.tolist()):
+            self.states[k] = (q[i], dq[i])
+        if len(actual.k):
+            self.last_state = max(self.last_state, int(actual.k.max()))
         source = dict(zip(seen.k.tolist(), seen["values"][:, 0].astype(int).tolist(),
                           strict=True))
-        row_of = {int(k): i for i, k in enumerate(actual.k)}
+        values = pred["values"]
+        rows = self.waiting + [(values[i], source.get(k, -1))
+                               for i, k in enumerate(pred.k.tolist())]
+        self.waiting = []
         errors, guess_errors, stds = [], [], []
-        for i, k in enumerate(pred.k.tolist()):
-            s = source.get(k, -1)
-            if s < 0 or s + 1 not in row_of or not np.all(np.isfinite(values[i])):
+        n = self.n
+        for row, s in rows:
+            if s < 0 or not np.all(np.isfinite(row)):
                 continue
-            now, after = row_of[s], row_of[s + 1]
-            errors.append(values[i, :n] - actual["q"][after])
-            guess = actual["q"][now] + actual["dq"][now] * exp.dt
-            guess_errors.append(guess - actual["q"][after])
-            stds.append(np.sqrt(np.maximum(values[i, n:2 * n], 0.0)))
-        if not errors:
-            out[name] = {"predicted_steps": 0}
-            continue
-        errors, guess_errors = np.array(errors), np.array(guess_errors)
-        out[name] = {
-            "predicted_steps": len(errors),
-            "rmse_rad": np.sqrt(np.mean(errors**2, axis=0)).tolist(),
-            "constant_velocity_rmse_rad": np.sqrt(np.mean(guess_errors**2, axis=0)).tolist(),
-            "mean_predicted_std_rad": np.mean(stds, axis=0).tolist(),
-        }
-    return out
+            if s + 1 not in self.states:
+                if s + 1 > self.last_state:
+                    self.waiting.append((row, s))  # the state after it is still to come
+                continue
+            if s not in self.states:
+                continue
+            (q_now, dq_now), (q_after, _) = self.states[s], self.states[s + 1]
+            errors.append(row[:n] - q_after)
+            guess = q_now + dq_now * self.dt
+            guess_errors.append(guess - q_after)
+            stds.append(np.sqrt(np.maximum(row[n:2 * n], 0.0)))
+        if errors:
+            self.errors.append(np.array(errors))
+            self.guess_errors.append(np.array(guess_errors))
+            self.stds.append(np.array(stds))
+        oldest = self.last_state - PREDICTION_LOOKBACK_STEPS
+        if self.states and min(self.states) < oldest:
+            self.states = {k: v for k, v in self.states.items() if k >= oldest}
+
+
+class PredictionMetrics:
+    """One-step prediction error of every participant that publishes ``prediction``
+    (q_next[j], var[j]) from a ``state`` input: against the state that actually followed,
+    next to the error of the constant-velocity guess q + q̇·dt as a yardstick. Fed window
+    by window; a prediction whose successor state is in a later window waits for it."""
+
+    def __init__(self, exp: Experiment) -> None:
+        self._tracks: dict[str, tuple[str, _PredictionTrack]] = {}
+        for name, part in exp.participants.items():
+            if "prediction" not in part.ports.outputs or "state" not in part.ports.inputs:
+                continue
+            link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
+            if link is not None:
+                self._tracks[name] = (link.key, _PredictionTrack(exp.dt))
+
+    def feed(self, channels: Mapping[str, Channel]) -> PredictionMetrics:
+        for name, (key, track) in self._tracks.items():
+            pred, seen = channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state")
+            actual = channels.get(key)
+            if pred is not None and seen is not None and actual is not None:
+                track.feed(pred, seen, actual)
+        return self
+
+    def result(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name, (_, track) in self._tracks.items():
+            if not track.seen_all:
+                continue
+            if not track.errors:
+                out[name] = {"predicted_steps": 0}
+                continue
+            errors = np.concatenate(track.errors)
+            guess_errors = np.concatenate(track.guess_errors)
+            out[name] = {
+                "predicted_steps": len(errors),
+                "rmse_rad": np.sqrt(np.mean(errors**2, axis=0)).tolist(),
+                "constant_velocity_rmse_rad": np.sqrt(np.mean(guess_errors**2,
+                                                              axis=0)).tolist(),
+                "mean_predicted_std_rad": np.mean(np.concatenate(track.stds),
+                                                  axis=0).tolist(),
+            }
+        return out
+
+
+def prediction_metrics(exp: Experiment, channels: Mapping[str, Channel]) -> dict[str, Any]:
+    """PredictionMetrics of a whole recording."""
+    return PredictionMetrics(exp).feed(channels).result()
+
+
+class RunMetrics:
+    """Every metric of a run's summary, fed its recording window by window."""
+
+    def __init__(self, exp: Experiment) -> None:
+        self.tracking = TrackingMetrics(exp)
+        self.force = ForceMetrics()
+        self.torque = TorqueMetrics()
+        self.prediction = PredictionMetrics(exp)
+        self.square_path = SquarePathMetrics(exp)
+
+    def feed(self, channels: Mapping[str, Channel]) -> RunMetrics:
+        for metric in (self.tracking, self.force, self.torque, self.prediction,
+                       self.square_path):
+            metric.feed(channels)
+        return self
+
+    def result(self) -> dict[str, Any]:
+        """{"tracking": ..., and "force", "torque", "prediction", "square_path" where there
+        is something to say}."""
+        out: dict[str, Any] = {"tracking": self.tracking.result()}
+        for name, metric in (("force", self.force), ("torque", self.torque),
+                             ("prediction", self.prediction),
+                             ("square_path", self.square_path)):
+            value = metric.result()
+            if value:
+                out[name] = value
+        return out
+
+
+def recording_metrics(exp: Experiment, path: Path, *also: Any,
+                      window_records: int = WINDOW_RECORDS) -> dict[str, Any]:
+    """RunMetrics of a recording (a run folder or its recording.mcap), read window by
+    window so that it holds a few MB whatever the run's length; each of ``also`` (for
+    instance a ThinnedRecording) is fed the same windows."""
+    metrics = RunMetrics(exp)
+    for window in read_windows(path, window_records=window_records):
+        metrics.feed(window)
+        for consumer in also:
+            consumer.feed(window)
+    return metrics.result()

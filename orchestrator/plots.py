@@ -5,13 +5,20 @@ from __future__ import annotations
 import json
 import re
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cosim.messages.recording import Channel, load_recording
+from cosim.messages.recording import (
+    Channel,
+    channel_rows,
+    joined_channels,
+    read_windows,
+    recorded_rows,
+)
 from cosim.orchestrator.config import Experiment, parse_experiment
 from cosim.orchestrator.metrics import (
     TORQUE_SUFFIX,
@@ -75,8 +82,51 @@ def run_caption(exp: Experiment) -> str:
             f"{', '.join(delays) or 'none'} · seed {exp.seed}")
 
 
+# A series in a figure shows at most this many samples (about 20 per pixel column of an
+# 8-inch figure at 150 dpi); a longer run is drawn from every stride-th step.
+FIGURE_SAMPLES = 25_000
+
+# What the figures being drawn leave out ("every 40th step shown"), under their caption.
+_THINNING: ContextVar[str] = ContextVar("figure_thinning", default="")
+
+
+def figure_stride(rows: int) -> int:
+    """The step stride that keeps a channel of ``rows`` messages within FIGURE_SAMPLES."""
+    return max(1, -(-rows // FIGURE_SAMPLES))
+
+
+class ThinnedRecording:
+    """The first row of every ``stride`` steps of each channel, gathered from a recording's
+    windows (``read_windows``): what figures of a run of any length are drawn from. With a
+    stride of 1 it is the recording."""
+
+    def __init__(self, stride: int) -> None:
+        self.stride = int(stride)
+        self._parts: dict[str, list[Channel]] = {}
+        self._last_bucket: dict[str, int] = {}
+
+    def feed(self, channels: Mapping[str, Channel]) -> ThinnedRecording:
+        for name, channel in channels.items():
+            if self.stride == 1 or len(channel) == 0:
+                self._parts.setdefault(name, []).append(channel)
+                continue
+            bucket = channel.k // self.stride
+            keep = np.empty(len(bucket), dtype=bool)
+            keep[0] = bucket[0] != self._last_bucket.get(name, -1)
+            keep[1:] = bucket[1:] != bucket[:-1]
+            self._last_bucket[name] = int(bucket[-1])
+            self._parts.setdefault(name, []).append(channel_rows(channel, keep))
+        return self
+
+    def result(self) -> dict[str, Channel]:
+        return {name: parts[0] if len(parts) == 1 else joined_channels(parts)
+                for name, parts in self._parts.items()}
+
+
 def _finish(fig: Any, exp: Experiment, what: str, path: Path, dpi: int) -> None:
-    fig.suptitle(f"{exp.name}: {what}\n{run_caption(exp)}", fontsize=9)
+    thinning = _THINNING.get()
+    caption = run_caption(exp) + (f" · {thinning}" if thinning else "")
+    fig.suptitle(f"{exp.name}: {what}\n{caption}", fontsize=9)
     # Fixed metadata: the same run redrawn gives the same pdf/svg bytes.
     metadata = {"Date": None} if path.suffix == ".svg" else {}
     if path.suffix == ".pdf":
@@ -108,7 +158,7 @@ def draw_tracking(exp: Experiment, channels: dict[str, Channel], path: Path, dpi
     joints = joints_of(exp, controller, desired["q"].shape[1])
     rotors = {m for m, _, _ in springs_of(exp, controller)}
     tracked = [j for j in range(len(joints)) if j not in rotors]
-    missing = ee_not_reported(exp, aname.split(".", 1)[0], actual)
+    missing = _ee_missing(exp, aname, actual)
     if not tracked and missing:
         return f"{controller} tracks no joint outside its springs and {missing}"
     fig, axes = _panels(len(tracked) + (0 if missing else 1))
@@ -130,6 +180,11 @@ def draw_tracking(exp: Experiment, channels: dict[str, Channel], path: Path, dpi
     return ""
 
 
+def _ee_missing(exp: Experiment, aname: str, actual: Channel) -> str | None:
+    finite = len(actual) == 0 or bool(np.all(np.isfinite(actual["ee_pos"])))
+    return ee_not_reported(exp, aname.split(".", 1)[0], finite=finite)
+
+
 def _plane_axes(points: np.ndarray) -> tuple[int, int]:
     """The two Cartesian axes the path spreads along most, in x, y, z order."""
     spread = np.ptp(points, axis=0)
@@ -145,7 +200,7 @@ def draw_path(exp: Experiment, channels: dict[str, Channel], path: Path, dpi: in
         return "no controller publishes a desired state next to the state it reads"
     controller, dname, aname = pair
     desired, actual = channels[dname], channels[aname]
-    missing = ee_not_reported(exp, aname.split(".", 1)[0], actual)
+    missing = _ee_missing(exp, aname, actual)
     if missing:
         return missing
     squares = [sq for channel, sq in guide_squares(exp).values() if channel == aname]
@@ -364,27 +419,46 @@ DRAW: dict[str, Callable[[Experiment, dict[str, Channel], Path, int], str]] = {
 
 
 def draw_figures(exp: Experiment, channels: dict[str, Channel], out_dir: Path, *,
-                 fmt: str = "png", dpi: int = DEFAULT_DPI
+                 fmt: str = "png", dpi: int = DEFAULT_DPI, stride: int = 1
                  ) -> tuple[dict[str, str], dict[str, str]]:
     """Draw every figure the run's channels allow into ``out_dir`` as NAME.fmt; returns
-    ({figure: file name}, {figure: why it was not drawn})."""
+    ({figure: file name}, {figure: why it was not drawn}). ``stride`` > 1 says the channels
+    hold every stride-th step (ThinnedRecording), which each figure's caption then says."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     drawn, skipped = {}, {}
-    for name in FIGURES:
-        path = out_dir / f"{name}.{fmt}"
-        why = DRAW[name](exp, channels, path, dpi)
-        if why:
-            skipped[name] = why
-        else:
-            drawn[name] = path.name
+    token = _THINNING.set(f"every {_ordinal(stride)} step shown" if stride > 1 else "")
+    try:
+        for name in FIGURES:
+            path = out_dir / f"{name}.{fmt}"
+            why = DRAW[name](exp, channels, path, dpi)
+            if why:
+                skipped[name] = why
+            else:
+                drawn[name] = path.name
+    finally:
+        _THINNING.reset(token)
     return drawn, skipped
 
 
-def load_run(folder: Path) -> tuple[Experiment, dict[str, Channel]]:
-    """The experiment a run folder ran (experiment.resolved.toml) and its recording.
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
+def thinned_recording(path: Path) -> tuple[dict[str, Channel], int]:
+    """(channels, stride): a recording thinned for figures, read window by window."""
+    stride = figure_stride(recorded_rows(path))
+    thinned = ThinnedRecording(stride)
+    for window in read_windows(path):
+        thinned.feed(window)
+    return thinned.result(), stride
+
+
+def run_experiment(folder: Path) -> Experiment:
+    """The experiment a run folder ran (experiment.resolved.toml).
 
     A model path in the experiment is relative to the experiment file, so the file is read
     against the folder of the source summary.json names, where that still exists.
@@ -402,12 +476,14 @@ def load_run(folder: Path) -> tuple[Experiment, dict[str, Channel]]:
         pass
     raw = tomllib.loads(text)
     raw.pop("resolved", None)  # what cosim wrote about the run, not part of the experiment
-    exp = parse_experiment(raw, base_dir=base_dir, source=source)
-    return exp, load_recording(folder)
+    return parse_experiment(raw, base_dir=base_dir, source=source)
 
 
 def plot_run(folder: Path, *, fmt: str = "png", dpi: int = DEFAULT_DPI,
              out: Path | None = None) -> tuple[dict[str, str], dict[str, str]]:
-    """Redraw a run folder's figures into ``out`` (default: the run folder)."""
-    exp, channels = load_run(folder)
-    return draw_figures(exp, channels, Path(out) if out else Path(folder), fmt=fmt, dpi=dpi)
+    """Redraw a run folder's figures into ``out`` (default: the run folder), from the
+    recording thinned as the run's own figures were."""
+    exp = run_experiment(folder)
+    channels, stride = thinned_recording(Path(folder))
+    return draw_figures(exp, channels, Path(out) if out else Path(folder), fmt=fmt, dpi=dpi,
+                        stride=stride)

@@ -14,20 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from cosim import messages
-from cosim.messages.recording import SPILL_NAME, RecordingWriter, load_recording
+from cosim.messages.recording import SPILL_NAME, RecordingWriter, recorded_rows
 from cosim.orchestrator import inprocess
 from cosim.orchestrator.config import Experiment, to_toml
-from cosim.orchestrator.metrics import (
-    controller_settings,
-    force_metrics,
-    overrides_of,
-    prediction_metrics,
-    square_path_metrics,
-    torque_metrics,
-    tracking_metrics,
-)
+from cosim.orchestrator.metrics import controller_settings, overrides_of, recording_metrics
 from cosim.orchestrator.outcome import DiskWriteError, RunOutcome, print_failure
-from cosim.orchestrator.plots import draw_figures
+from cosim.orchestrator.plots import ThinnedRecording, draw_figures, figure_stride
 from cosim.orchestrator.progress import Progress
 from cosim.orchestrator.runfolder import RunFolder, RunFolderError, os_reason, verify_recording
 from cosim.services.runtime.memory import peak_rss_mb
@@ -156,36 +148,27 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
         summary["realtime"] = outcome.realtime
     summary["warnings"] = [*exp.warnings, *run_warnings(outcome)]
     metrics: dict[str, Any] = {}
-    if folder.recording.exists():
-        channels: dict[str, Any] | None = None
+    if not folder.recording.exists():
+        summary["figures_not_drawn"] = {"all": "nothing was recorded (no recording.mcap)"}
+    elif not outcome.ok:
+        # Reading the recording back takes a time that grows with the run; a run that
+        # failed ends at once, and its metrics and figures are one command away.
+        summary["metrics_not_computed"] = (
+            f"the run did not complete ({outcome.status}); `cosim metrics {folder.path}` "
+            "computes them from what was recorded")
+        summary["figures_not_drawn"] = {
+            "all": f"the run did not complete ({outcome.status}); `cosim plot "
+                   f"{folder.path}` draws its figures from what was recorded"}
+    else:
+        stride = figure_stride(recorded_rows(folder.recording))
+        thinned = ThinnedRecording(stride) if exp.recording.plot else None
         try:
-            channels = load_recording(folder.recording)
-            metrics["tracking"] = tracking_metrics(exp, channels)
-            forces = force_metrics(channels)
-            if forces:
-                metrics["force"] = forces
-            torques = torque_metrics(channels)
-            if torques:
-                metrics["torque"] = torques
-            predictions = prediction_metrics(exp, channels)
-            if predictions:
-                metrics["prediction"] = predictions
-            paths = square_path_metrics(exp, channels)
-            if paths:
-                metrics["square_path"] = paths
+            metrics = recording_metrics(exp, folder.recording, *filter(None, [thinned]))
         except Exception as err:  # metrics must never cost the user the run folder
             log.exception("computing metrics failed")
             metrics["error"] = f"{type(err).__name__}: {err}"
-        if outcome.ok:
-            _figures(exp, channels, folder, summary)
-        else:
-            # Drawing takes seconds; a run that failed ends at once, and its figures are
-            # one command away.
-            summary["figures_not_drawn"] = {
-                "all": f"the run did not complete ({outcome.status}); `cosim plot "
-                       f"{folder.path}` draws its figures from what was recorded"}
-    else:
-        summary["figures_not_drawn"] = {"all": "nothing was recorded (no recording.mcap)"}
+            thinned = None
+        _figures(exp, None if thinned is None else thinned.result(), stride, folder, summary)
     summary["metrics"] = metrics
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
     try:
@@ -210,10 +193,11 @@ def record_events(exp: Experiment, recorder: RecordingWriter, last_completed: in
                          messages.Event(event.index, event.target, event.describe()))
 
 
-def _figures(exp: Experiment, channels: dict[str, Any] | None, folder: RunFolder,
-             summary: dict[str, Any]) -> None:
-    """Draw the run's figures (the drawing `cosim plot` does) and say in the summary which
-    were drawn and why the others were not."""
+def _figures(exp: Experiment, channels: dict[str, Any] | None, stride: int,
+             folder: RunFolder, summary: dict[str, Any]) -> None:
+    """Draw the run's figures (the drawing `cosim plot` does) from its recording thinned to
+    every ``stride``-th step, and say in the summary which were drawn and why the others
+    were not."""
     if not exp.recording.plot:
         summary["figures_not_drawn"] = {"all": "recording.plot = false"}
         return
@@ -221,13 +205,15 @@ def _figures(exp: Experiment, channels: dict[str, Any] | None, folder: RunFolder
         summary["figures_not_drawn"] = {"all": "the recording could not be read"}
         return
     try:
-        drawn, skipped = draw_figures(exp, channels, folder.path)
+        drawn, skipped = draw_figures(exp, channels, folder.path, stride=stride)
     except Exception as err:  # a figure must never cost the user the run folder
         log.exception("drawing figures failed")
         summary["figures_not_drawn"] = {"all": f"{type(err).__name__}: {err}"}
         return
     summary["figures"] = drawn
     summary["figures_not_drawn"] = skipped
+    if stride > 1:
+        summary["figures_step_stride"] = stride
     # The names earlier summaries used for the two figures they had.
     if "tracking" in drawn:
         summary["plot"] = drawn["tracking"]

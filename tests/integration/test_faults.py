@@ -116,6 +116,12 @@ def test_crash_in_participant_code_is_reported_with_its_error(tmp_path, cli):
     assert recording["controller.command"].k.max() == 320
     assert recording["plant.state"].k.max() in (plant_done, plant_done + 1)
     assert "run aborted" in result.stderr
+    # the run ends without reading its recording back; the metrics are one command away
+    assert summary["metrics"] == {}
+    assert f"`cosim metrics {out}`" in summary["metrics_not_computed"]
+    assert cli.run("metrics", str(out)).returncode == 0
+    metrics = json.loads((out / "summary.json").read_text())["metrics"]
+    assert metrics["tracking"]["controller"]["compared_steps"] >= 320
 
 
 def test_hard_exit_is_reported_with_exit_code(tmp_path, cli):

@@ -145,3 +145,78 @@ def test_chunked_reading_gives_the_same_channels_as_one_pass_and_as_mcaps_reader
     rows.sort(key=lambda row: row["k"])
     np.testing.assert_array_equal(whole["plant.state"].fields["q"], [row["q"] for row in rows])
     assert list(whole["plant.state"].k[55:60]) == [55, 56, 57, 57, 58]
+
+
+def _joined_windows(windows):
+    out = {}
+    for window in windows:
+        for name, channel in window.items():
+            out.setdefault(name, []).append(channel)
+    return out
+
+
+def test_windows_of_a_recording_joined_are_the_whole_recording(tmp_path, monkeypatch):
+    """Records out of step order across chunks (as a distributed run writes them: each
+    participant's batch as it arrives) and events appended at the end, with steps from the
+    start: every window holds whole steps, in order, and the windows joined are
+    load_recording's channels."""
+    from cosim.messages import mcapfile, recording
+    from cosim.messages.recording import joined_channels, read_windows
+
+    monkeypatch.setattr(recording, "CHUNK_BYTES", 4096)  # many small chunks
+    rng = np.random.default_rng(3)
+    path = tmp_path / "recording.mcap"
+    writer = RecordingWriter(path, dt=0.001)
+    for start in range(0, 3000, 64):  # the plant's batch, then the controller's, lagging
+        for k in range(start, start + 64):
+            writer.add("plant.state", k, messages.JointState(
+                rng.normal(size=2), rng.normal(size=2), rng.normal(size=2), rng.normal(size=3)))
+        for k in range(max(0, start - 40), start + 24):
+            writer.add("controller.status", k, messages.NamedVector(
+                ("a", "b"), np.array([float(k), np.nan if k % 7 == 0 else 1.0])))
+    for k in range(2976, 3000):
+        writer.add("controller.status", k, messages.NamedVector(("a", "b"),
+                                                                np.array([float(k), 1.0])))
+    for k in (5, 5, 1800):
+        writer.add("events", k, messages.Event(0, "controller", f"at {k}"))
+    writer.close()
+    with open(path, "rb") as stream:
+        assert mcapfile.read_summary(stream).statistics.chunk_count > 20
+    whole = load_recording(path)
+    windows = list(read_windows(path, window_records=500))
+    assert len(windows) > 10
+    spans = [(min(int(c.k.min()) for c in w.values()), max(int(c.k.max()) for c in w.values()))
+             for w in windows]
+    assert all(a[1] < b[0] for a, b in zip(spans, spans[1:], strict=False))  # whole steps
+    joined = _joined_windows(windows)
+    assert sorted(joined) == sorted(whole)
+    for name, channel in whole.items():
+        together = joined_channels(joined[name])
+        np.testing.assert_array_equal(together.k, channel.k)
+        for field, column in channel.fields.items():
+            if isinstance(column, np.ndarray):
+                np.testing.assert_array_equal(together[field], column)
+            else:
+                assert together[field] == column
+        for column in channel.columns:
+            np.testing.assert_array_equal(together[column], channel[column])
+
+
+def test_a_recording_without_a_summary_is_one_window(tmp_path):
+    from mcap.writer import Writer
+
+    from cosim.messages.recording import read_windows
+
+    path = tmp_path / "plain.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream, use_summary_offsets=False, use_chunking=False,
+                        repeat_channels=False, repeat_schemas=False, use_statistics=False)
+        writer.start()
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        channel = writer.register_channel("x", "json", schema, metadata={"type": "NamedVector"})
+        for k in range(3):
+            writer.add_message(channel, k, json.dumps(
+                {"k": k, "names": ["a"], "values": [k]}).encode(), k)
+        writer.finish()
+    (window,) = read_windows(path)
+    assert window["x"].k.tolist() == [0, 1, 2]

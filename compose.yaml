@@ -10,12 +10,18 @@
 #   EXPERIMENT=experiments/gp_online.toml docker compose --profile gp up ...
 #   docker/make-test-ca.sh runs/tls plant controller &&                  (mutual TLS)
 #   COSIM_RUN_ARGS="--tls runs/tls" COSIM_SERVE_ARGS="--tls runs/tls" docker compose up ...
+#   EXPERIMENT=experiments/motor_arm2.toml PLANT=arm \
+#   COSIM_RUN_ARGS='--set placement.arm=["plant","motor"]' docker compose up ...
+#                         (one container per [placement] group: the arm group's plant and
+#                          motor FMU share the plant container, the controller has its own)
 # Variables: EXPERIMENT (path under /opt/cosim, default experiments/quickstart.toml),
 # CONTROLLER (law, default: the experiment's), COSIM_RUN_ARGS (more `cosim run` options,
 # e.g. "--set links.command.delay=3"), COSIM_SERVE_ARGS (more `cosim serve` options),
 # RUN_NAME (run folder under RUNS_DIR, default compose), EXPERIMENTS_DIR and RUNS_DIR (host
 # folders mounted, default ./experiments and ./runs), HUMAN / GP / FMU (participant names
-# of the optional profiles), COSIM_IMAGE, BASE_IMAGE, COSIM_USER (uid:gid the services run
+# of the optional profiles), PLANT and CONTROLLER_NAME (what the plant and controller
+# containers serve: a participant or a [placement] group; default plant and controller),
+# COSIM_IMAGE, BASE_IMAGE, COSIM_USER (uid:gid the services run
 # as: one user for all, so each can read its 0600 credentials file).
 x-cosim: &cosim
   image: ${COSIM_IMAGE:-cosim:latest}
@@ -48,7 +54,7 @@ services:
     entrypoint: ["/bin/sh", "-c"]
     command:
       - >-
-        exec cosim run "$$EXPERIMENT" --external --listen "$$COSIM_LISTEN"
+        set -f; exec cosim run "$$EXPERIMENT" --external --listen "$$COSIM_LISTEN"
         --out "runs/$$RUN_NAME" --force $${CONTROLLER:+--set participants.controller.law=$$CONTROLLER}
         $$COSIM_RUN_ARGS
     environment:
@@ -62,16 +68,17 @@ services:
   plant:
     <<: *participant
     command: >-
-      serve plant --experiment ${EXPERIMENT:-experiments/quickstart.toml}
+      serve ${PLANT:-plant} --experiment ${EXPERIMENT:-experiments/quickstart.toml}
       --connect ${COSIM_ORCHESTRATOR:-tcp/orchestrator:7447}
-      --credentials runs/${RUN_NAME:-compose}/access/plant.json ${COSIM_SERVE_ARGS:-}
+      --credentials runs/${RUN_NAME:-compose}/access/${PLANT:-plant}.json ${COSIM_SERVE_ARGS:-}
 
   controller:
     <<: *participant
     command: >-
-      serve controller --experiment ${EXPERIMENT:-experiments/quickstart.toml}
+      serve ${CONTROLLER_NAME:-controller} --experiment ${EXPERIMENT:-experiments/quickstart.toml}
       --connect ${COSIM_ORCHESTRATOR:-tcp/orchestrator:7447}
-      --credentials runs/${RUN_NAME:-compose}/access/controller.json ${COSIM_SERVE_ARGS:-}
+      --credentials runs/${RUN_NAME:-compose}/access/${CONTROLLER_NAME:-controller}.json
+      ${COSIM_SERVE_ARGS:-}
 
   # Optional participants, for experiments that have them: --profile human|gp|fmu.
   human:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -31,8 +32,10 @@ def soak_one(steps: int, in_process: bool, folder: Path) -> dict[str, Any]:
     one, so the figures are the runtime's and the recording's, not a law's."""
     path = folder / f"soak-{'in' if in_process else 'dist'}.toml"
     path.write_text(BENCH_EXPERIMENT.format(steps=steps, mode="lockstep", delay=0))
+    began = time.perf_counter()
     code, _run, summary = execute(load_experiment(path), folder / path.stem,
                                   in_process=in_process, quiet=True)
+    whole_call = time.perf_counter() - began
     if code != 0:
         raise RuntimeError(f"the soak run failed: {summary.get('reason')}")
     rates = _rates(summary["pace"])
@@ -43,6 +46,8 @@ def soak_one(steps: int, in_process: bool, folder: Path) -> dict[str, Any]:
         "steps_per_second": round(summary["steps_per_second"]),
         "wall_time_s": round(summary["wall_time_s"], 1),
         "stepping_time_s": round(summary["stepping_time_s"], 1),
+        # the whole execute() call: start-up, stepping, the recording, metrics and figures
+        "execute_s": round(whole_call, 1),
         "orchestrator_stepping_peak_rss_mb": round(summary["stepping_peak_rss_mb"], 1),
         "orchestrator_end_peak_rss_mb": round(summary["peak_rss_mb"], 1),
         # after execute() returned: the summary's metrics and figures included

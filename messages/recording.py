@@ -402,7 +402,7 @@ def _reorder(column: Any, order: np.ndarray) -> Any:
 
 
 # Records per window of ``read_windows``: a few MB of arrays whatever the run's length.
-WINDOW_RECORDS = 1 << 16
+WINDOW_RECORDS = 1 << 15
 
 
 @dataclass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -112,23 +113,96 @@ def springs_of(exp: Experiment, controller: str) -> list[tuple[int, int, float]]
                                               strict=True) if k > 0.0 and m != lk]
 
 
+# Rows per block of a Series: its memory, whatever the length of the run.
+SERIES_BLOCK = 8192
+
+
+class Series:
+    """Running statistics of a series of rows (one column per joint, say): count, sum,
+    sum of squares, sum of |x|, max, max |x| and the last row, in memory that does not grow
+    with the series.
+
+    Rows are reduced in blocks of SERIES_BLOCK and the blocks' sums added with math.fsum,
+    so the figures depend on the rows alone, not on how they were fed (window by window or
+    all at once): the same recording gives the same metrics in either engine.
+    """
+
+    def __init__(self, columns: int) -> None:
+        self.columns = columns
+        self.count = 0
+        self._block = np.empty((SERIES_BLOCK, columns))
+        self._filled = 0
+        self._sums: list[np.ndarray] = []  # per block: sum, sum of squares, sum of |x|
+        self._max = np.full(columns, -np.inf)
+        self._max_abs = np.zeros(columns)
+        self.last = np.full(columns, np.nan)
+
+    def add(self, rows: np.ndarray) -> None:
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, self.columns)
+        if len(rows) == 0:
+            return
+        self.count += len(rows)
+        self.last = rows[-1].copy()
+        start = 0
+        while start < len(rows):
+            take = min(SERIES_BLOCK - self._filled, len(rows) - start)
+            self._block[self._filled:self._filled + take] = rows[start:start + take]
+            self._filled += take
+            start += take
+            if self._filled == SERIES_BLOCK:
+                self._reduce()
+
+    def _reduce(self) -> None:
+        block = self._block[:self._filled]
+        if self._filled:
+            self._sums.append(np.stack([block.sum(axis=0), (block * block).sum(axis=0),
+                                        np.abs(block).sum(axis=0)]))
+            self._max = np.maximum(self._max, block.max(axis=0))
+            self._max_abs = np.maximum(self._max_abs, np.abs(block).max(axis=0))
+        self._filled = 0
+
+    def _totals(self) -> np.ndarray:
+        self._reduce()
+        if not self._sums:
+            return np.full((3, self.columns), np.nan)
+        sums = np.stack(self._sums)  # (blocks, 3, columns)
+        return np.array([[math.fsum(sums[:, i, j]) for j in range(self.columns)]
+                         for i in range(3)])
+
+    def mean(self) -> np.ndarray:
+        return self._totals()[0] / self.count
+
+    def rms(self) -> np.ndarray:
+        return np.sqrt(self._totals()[1] / self.count)
+
+    def mean_abs(self) -> np.ndarray:
+        return self._totals()[2] / self.count
+
+    def max(self) -> np.ndarray:
+        self._reduce()
+        return self._max.copy()
+
+    def max_abs(self) -> np.ndarray:
+        self._reduce()
+        return self._max_abs.copy()
+
+
 class TrackingMetrics:
     """Per controller: joint RMSE / max error (rad, or m for a sliding joint) of the joints it
     tracks, named; for series elastic actuators the springs' deflections θ − q apart from
     the joint errors (a rotor's reference is its link's, so its "error" is the deflection);
     end-effector RMSE / max / final error (m) where the plant reports an end-effector.
 
-    Fed a recording window by window (``feed``), it keeps only the per-step errors, so a
-    long run costs a few floats a step, not its channels; ``result`` reduces them as the
-    whole arrays would be.
+    Fed a recording window by window (``feed``), it keeps running statistics of the
+    per-step errors (Series), so a run of any length costs a few kB.
     """
 
     def __init__(self, exp: Experiment) -> None:
         self.exp = exp
         self._pairs = tracking_pairs(exp)
-        self._errors: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
-        self._ee: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
-        self._deflections: dict[str, list[np.ndarray]] = {c: [] for c, _, _ in self._pairs}
+        self._errors: dict[str, Series] = {}
+        self._ee: dict[str, Series] = {}
+        self._deflections: dict[str, Series] = {}
         self._ee_finite = {c: True for c, _, _ in self._pairs}
         self._layout: dict[str, tuple[tuple[Joint, ...], list[tuple[int, int, float]],
                                       list[int]]] = {}
@@ -152,52 +226,52 @@ class TrackingMetrics:
             _, springs, tracked = self._layout[controller]
             if springs:
                 q = actual["q"]
-                self._deflections[controller].append(
+                self._deflections.setdefault(controller, Series(len(springs))).add(
                     np.stack([q[:, m] - n * q[:, lk] for m, lk, n in springs], axis=1))
             _, i_d, i_a = aligned_steps(desired, actual)
             if len(i_d) == 0:
                 continue
-            self._errors[controller].append(
+            self._errors.setdefault(controller, Series(len(tracked))).add(
                 desired["q"][i_d][:, tracked] - actual["q"][i_a][:, tracked])
             if self._ee_kept[controller]:
-                self._ee[controller].append(
+                self._ee.setdefault(controller, Series(1)).add(
                     np.linalg.norm(desired["ee_pos"][i_d] - actual["ee_pos"][i_a], axis=1))
         return self
 
     def result(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for controller, _dname, aname in self._pairs:
-            if not self._errors[controller]:
+            err = self._errors.get(controller)
+            if err is None:
                 continue
             joints, springs, tracked = self._layout[controller]
-            err = np.concatenate(self._errors[controller])
             entry: dict[str, Any] = {
-                "compared_steps": int(len(err)),
+                "compared_steps": err.count,
                 "joints": [joints[j].name for j in tracked],
-                "joint_rmse_rad": np.sqrt(np.mean(err**2, axis=0)).tolist(),
-                "joint_max_abs_error_rad": np.max(np.abs(err), axis=0).tolist(),
+                "joint_rmse_rad": err.rms().tolist(),
+                "joint_max_abs_error_rad": err.max_abs().tolist(),
             }
             if any(joints[j].prismatic for j in tracked):
                 entry["joint_units"] = ["m" if joints[j].prismatic else "rad" for j in tracked]
             if springs:
-                deflection = np.concatenate(self._deflections[controller])
+                deflection = self._deflections[controller]
                 entry["spring_deflection"] = {
                     "joints": [joints[lk].name for _, lk, _ in springs],
                     "definition": "motor-side angle minus link angle (rad)",
-                    "mean_rad": np.mean(deflection, axis=0).tolist(),
-                    "rms_rad": np.sqrt(np.mean(deflection**2, axis=0)).tolist(),
-                    "max_abs_rad": np.max(np.abs(deflection), axis=0).tolist(),
+                    "mean_rad": deflection.mean().tolist(),
+                    "rms_rad": deflection.rms().tolist(),
+                    "max_abs_rad": deflection.max_abs().tolist(),
                 }
             producer = aname.split(".", 1)[0]
             missing = ee_not_reported(self.exp, producer, finite=self._ee_finite[controller])
             if missing:
                 entry["ee_not_reported"] = missing
             else:
-                ee = np.concatenate(self._ee[controller])
+                ee = self._ee[controller]
                 entry.update({
-                    "ee_rmse_m": float(np.sqrt(np.mean(ee**2))),
-                    "ee_max_error_m": float(np.max(ee)),
-                    "ee_final_error_m": float(ee[-1]),
+                    "ee_rmse_m": float(ee.rms()[0]),
+                    "ee_max_error_m": float(ee.max()[0]),
+                    "ee_final_error_m": float(ee.last[0]),
                 })
             out[controller] = entry
         return out
@@ -237,13 +311,12 @@ class SquarePathMetrics:
     """Per guiding person: distance (m) of the actual end effector from the intended square
     (the sharp-cornered outline the hand aims along, ``distance_to_polygon``), per lap of
     the path's period: mean, RMS and max; a last lap cut short by the run's end says so.
-    Fed window by window; keeps a distance and a time per step."""
+    Fed window by window; keeps running statistics per lap."""
 
     def __init__(self, exp: Experiment) -> None:
         self.exp = exp
         self._guides = guide_squares(exp)
-        self._times: dict[str, list[np.ndarray]] = {name: [] for name in self._guides}
-        self._distances: dict[str, list[np.ndarray]] = {name: [] for name in self._guides}
+        self._laps: dict[str, dict[int, Series]] = {name: {} for name in self._guides}
         self._finite = {name: True for name in self._guides}
 
     def feed(self, channels: Mapping[str, Channel]) -> SquarePathMetrics:
@@ -253,34 +326,32 @@ class SquarePathMetrics:
                 continue
             ee = actual["ee_pos"]
             self._finite[name] &= bool(np.all(np.isfinite(ee)))
-            self._times[name].append(actual.k * self.exp.dt)
-            self._distances[name].append(distance_to_polygon(ee, square.corners))
+            distance = distance_to_polygon(ee, square.corners)
+            lap_of = np.floor(actual.k * self.exp.dt / square.period_s + 1e-9).astype(int)
+            for lap in np.unique(lap_of):
+                self._laps[name].setdefault(int(lap), Series(1)).add(distance[lap_of == lap])
         return self
 
     def result(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for name, (aname, square) in self._guides.items():
-            if not self._times[name]:
+            if not self._laps[name]:
                 continue
             producer = aname.split(".", 1)[0]
             missing = ee_not_reported(self.exp, producer, finite=self._finite[name])
             if missing:
                 out[name] = {"ee_not_reported": missing}
                 continue
-            t = np.concatenate(self._times[name])
-            distance = np.concatenate(self._distances[name])
-            lap_of = np.floor(t / square.period_s + 1e-9).astype(int)
             laps = []
-            for lap in np.unique(lap_of):
-                d = distance[lap_of == lap]
+            for lap, d in sorted(self._laps[name].items()):
                 laps.append({
-                    "lap": int(lap) + 1,
+                    "lap": lap + 1,
                     "complete": bool((lap + 1) * square.period_s
                                      <= self.exp.steps * self.exp.dt + 1e-9),
-                    "samples": int(len(d)),
-                    "mean_m": float(np.mean(d)),
-                    "rms_m": float(np.sqrt(np.mean(d**2))),
-                    "max_m": float(np.max(d)),
+                    "samples": d.count,
+                    "mean_m": float(d.mean()[0]),
+                    "rms_m": float(d.rms()[0]),
+                    "max_m": float(d.max()[0]),
                 })
             out[name] = {"channel": aname, "side_m": square.side, "period_s": square.period_s,
                          "laps": laps}
@@ -340,11 +411,11 @@ def overrides_of(exp: Experiment) -> dict[str, Any] | None:
     return out
 
 
-def _force_stats(force: np.ndarray) -> dict[str, float]:
+def _force_stats(force: Series) -> dict[str, float]:
     return {
-        "mean_n": float(np.mean(force)),
-        "rms_n": float(np.sqrt(np.mean(force**2))),
-        "max_n": float(np.max(force)),
+        "mean_n": float(force.mean()[0]),
+        "rms_n": float(force.rms()[0]),
+        "max_n": float(force.max()[0]),
     }
 
 
@@ -356,11 +427,11 @@ class ForceMetrics:
     """Force statistics (N) of every recorded Wrench (norm of its force) and of every
     NamedVector carrying a ``force_n`` entry (a force sensor reading); where the reading also
     carries ``target_force_n``, the mean, mean absolute and RMS error of force − target.
-    Fed window by window; keeps the force (and its error) per sample."""
+    Fed window by window; keeps running statistics (Series)."""
 
     def __init__(self) -> None:
-        self._forces: dict[str, list[np.ndarray]] = {}
-        self._errors: dict[str, list[np.ndarray]] = {}
+        self._forces: dict[str, Series] = {}
+        self._errors: dict[str, Series] = {}
         self._names: dict[str, list[str]] = {}  # the entries of a channel's first message
 
     def feed(self, channels: Mapping[str, Channel]) -> ForceMetrics:
@@ -368,7 +439,7 @@ class ForceMetrics:
             if len(channel) == 0:
                 continue
             if channel.type == "Wrench":
-                self._forces.setdefault(name, []).append(
+                self._forces.setdefault(name, Series(1)).add(
                     np.linalg.norm(channel["force"], axis=1))
             elif channel.type == "NamedVector":
                 names = self._names.setdefault(name, _first_names(channel))
@@ -376,22 +447,22 @@ class ForceMetrics:
                     continue
                 values = channel["values"]
                 force = values[:, names.index("force_n")]
-                self._forces.setdefault(name, []).append(force)
+                self._forces.setdefault(name, Series(1)).add(force)
                 if "target_force_n" in names:
-                    self._errors.setdefault(name, []).append(
+                    self._errors.setdefault(name, Series(1)).add(
                         force - values[:, names.index("target_force_n")])
         return self
 
     def result(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for name in sorted(self._forces):
-            force = np.concatenate(self._forces[name])
-            entry: dict[str, Any] = {"samples": len(force), **_force_stats(force)}
+            force = self._forces[name]
+            entry: dict[str, Any] = {"samples": force.count, **_force_stats(force)}
             if name in self._errors:
-                error = np.concatenate(self._errors[name])
-                entry["error_mean_n"] = float(np.mean(error))
-                entry["error_mean_abs_n"] = float(np.mean(np.abs(error)))
-                entry["error_rms_n"] = float(np.sqrt(np.mean(error**2)))
+                error = self._errors[name]
+                entry["error_mean_n"] = float(error.mean()[0])
+                entry["error_mean_abs_n"] = float(error.mean_abs()[0])
+                entry["error_rms_n"] = float(error.rms()[0])
             out[name] = entry
         return out
 
@@ -408,10 +479,10 @@ class TorqueMetrics:
     """Torque statistics (N·m) of every NamedVector entry named ``*_torque_nm`` (the cuff's
     interaction torques and the elastic modules' readings of a leg): mean, RMS and max |τ|
     per entry, keyed by channel and then by the entry's name without the suffix. Fed window
-    by window; keeps those entries' columns."""
+    by window; keeps running statistics (Series)."""
 
     def __init__(self) -> None:
-        self._entries: dict[str, dict[str, tuple[int, list[np.ndarray]]]] = {}
+        self._entries: dict[str, dict[str, tuple[int, Series]]] = {}
         self._samples: dict[str, int] = {}
 
     def feed(self, channels: Mapping[str, Channel]) -> TorqueMetrics:
@@ -421,15 +492,15 @@ class TorqueMetrics:
             entries = self._entries.get(name)
             if entries is None:
                 entries = self._entries[name] = {
-                    entry[: -len(TORQUE_SUFFIX)]: (i, [])
+                    entry[: -len(TORQUE_SUFFIX)]: (i, Series(1))
                     for i, entry in enumerate(_first_names(channel))
                     if entry.endswith(TORQUE_SUFFIX)}
             if not entries:
                 continue
             self._samples[name] = self._samples.get(name, 0) + len(channel)
             values = channel["values"]
-            for i, parts in entries.values():
-                parts.append(values[:, i])
+            for i, torque in entries.values():
+                torque.add(values[:, i])
         return self
 
     def result(self) -> dict[str, Any]:
@@ -438,14 +509,10 @@ class TorqueMetrics:
             entries = self._entries[name]
             if not entries:
                 continue
-            stats = {}
-            for entry, (_, parts) in entries.items():
-                torque = np.concatenate(parts)
-                stats[entry] = {
-                    "mean_nm": float(np.mean(torque)),
-                    "rms_nm": float(np.sqrt(np.mean(torque**2))),
-                    "max_abs_nm": float(np.max(np.abs(torque))),
-                }
+            stats = {
+                entry: {"mean_nm": float(torque.mean()[0]), "rms_nm": float(torque.rms()[0]),
+                        "max_abs_nm": float(torque.max_abs()[0])}
+                for entry, (_, torque) in entries.items()}
             out[name] = {"samples": self._samples[name], **stats}
         return out
 
@@ -470,9 +537,9 @@ class _PredictionTrack:
         self.states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.last_state = -1
         self.waiting: list[tuple[np.ndarray, int]] = []  # (prediction row, source step)
-        self.errors: list[np.ndarray] = []
-        self.guess_errors: list[np.ndarray] = []
-        self.stds: list[np.ndarray] = []
+        self.errors: Series | None = None  # prediction − the state that followed
+        self.guess_errors: Series | None = None  # q + q̇·dt − the state that followed
+        self.stds: Series | None = None
 
     def feed(self, pred: Channel, seen: Channel, actual: Channel) -> None:
         self.seen_all = True
@@ -506,9 +573,11 @@ class _PredictionTrack:
             guess_errors.append(guess - q_after)
             stds.append(np.sqrt(np.maximum(row[n:2 * n], 0.0)))
         if errors:
-            self.errors.append(np.array(errors))
-            self.guess_errors.append(np.array(guess_errors))
-            self.stds.append(np.array(stds))
+            if self.errors is None:
+                self.errors, self.guess_errors, self.stds = Series(n), Series(n), Series(n)
+            self.errors.add(np.array(errors))
+            self.guess_errors.add(np.array(guess_errors))  # type: ignore[union-attr]
+            self.stds.add(np.array(stds))  # type: ignore[union-attr]
         oldest = self.last_state - PREDICTION_LOOKBACK_STEPS
         if self.states and min(self.states) < oldest:
             self.states = {k: v for k, v in self.states.items() if k >= oldest}
@@ -542,18 +611,14 @@ class PredictionMetrics:
         for name, (_, track) in self._tracks.items():
             if not track.seen_all:
                 continue
-            if not track.errors:
+            if track.errors is None:
                 out[name] = {"predicted_steps": 0}
                 continue
-            errors = np.concatenate(track.errors)
-            guess_errors = np.concatenate(track.guess_errors)
             out[name] = {
-                "predicted_steps": len(errors),
-                "rmse_rad": np.sqrt(np.mean(errors**2, axis=0)).tolist(),
-                "constant_velocity_rmse_rad": np.sqrt(np.mean(guess_errors**2,
-                                                              axis=0)).tolist(),
-                "mean_predicted_std_rad": np.mean(np.concatenate(track.stds),
-                                                  axis=0).tolist(),
+                "predicted_steps": track.errors.count,
+                "rmse_rad": track.errors.rms().tolist(),
+                "constant_velocity_rmse_rad": track.guess_errors.rms().tolist(),  # type: ignore[union-attr]
+                "mean_predicted_std_rad": track.stds.mean().tolist(),  # type: ignore[union-attr]
             }
         return out
 

@@ -22,7 +22,7 @@ from cosim.orchestrator.outcome import DiskWriteError, RunOutcome, print_failure
 from cosim.orchestrator.plots import ThinnedRecording, draw_figures, figure_stride
 from cosim.orchestrator.progress import Progress
 from cosim.orchestrator.runfolder import RunFolder, RunFolderError, os_reason, verify_recording
-from cosim.services.runtime.memory import peak_rss_mb
+from cosim.services.runtime.memory import peak_rss_mb, release_memory
 
 log = logging.getLogger("cosim.run")
 
@@ -270,6 +270,7 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
             orch = Orchestrator(exp, run_id, recorder, folder.path, progress=progress,
                                 external=external, listen=listen, secure=secure, tls=tls)
             outcome = orch.run()
+            del orch  # its buffers and session, before the recording is read back
         record_events(exp, recorder, outcome.last_completed)
     except DiskWriteError as err:
         # The disk filled up or went away under the run: what was computed is lost from
@@ -295,6 +296,7 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
     elif written:
         # recording.mcap reads back complete: the crash-safety copy has done its job
         spill.unlink(missing_ok=True)
+    release_memory()
     summary = summarise(exp, outcome, folder, run_id, execution)
     if outcome.ok:
         return 0, folder, summary

@@ -162,6 +162,29 @@ def test_compose_quickstart_records_what_in_process_records(image, tmp_path):
           f"(in-process {local_summary['steps_per_second']:,.0f} steps/s)", file=sys.stderr)
 
 
+def test_compose_runs_one_container_per_placement_group(image, tmp_path):
+    """motor_arm2 with the plant and its motor FMU in one [placement] group: the plant
+    container serves the group, the controller its own; the values are the in-process ones."""
+    placement = 'placement.arm=["plant","motor"]'
+    compose = Compose(image, tmp_path / "runs", EXPERIMENT="experiments/motor_arm2.toml",
+                      PLANT="arm", COSIM_RUN_ARGS=f"--set {placement} --set duration=1.0")
+    try:
+        proc = compose("up", "--abort-on-container-exit", "--exit-code-from", "orchestrator",
+                       timeout=600, check=False)
+    finally:
+        compose.down()
+    assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
+    summary = compose.summary()
+    assert summary["status"] == "completed", summary["reason"]
+    hosts = {name: info["host"] for name, info in summary["participants"].items()}
+    assert hosts["plant"] == hosts["motor"] != hosts["controller"], hosts
+    exp = load_experiment(ROOT / "experiments" / "motor_arm2.toml",
+                          overrides=[placement, "duration=1.0"])
+    code, local, local_summary = execute(exp, tmp_path / "local", in_process=True, quiet=True)
+    assert code == 0, local_summary["reason"]
+    same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
+
+
 def _qdisc_works(image: str, qdisc: str) -> bool:
     """Whether the host kernel has this qdisc (sch_netem is a module some kernels lack)."""
     proc = _run(["docker", "run", "--rm", "--network", "none", "--cap-add", "NET_ADMIN",

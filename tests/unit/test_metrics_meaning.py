@@ -172,3 +172,27 @@ def test_controller_settings_are_the_parsed_law_and_gains(tmp_path):
     assert settings["kp"] == [10.0, 20.0]
     assert settings["model"] == "atdic_arm"
     assert len(settings["kd"]) == 2
+
+
+def test_series_statistics_do_not_depend_on_how_the_rows_were_cut():
+    from cosim.orchestrator.metrics import SERIES_BLOCK, Series
+
+    rng = np.random.default_rng(7)
+    rows = rng.normal(size=(3 * SERIES_BLOCK + 123, 2)) * [1.0, 1e-6] + [0.5, -2.0]
+    whole, cut = Series(2), Series(2)
+    whole.add(rows)
+    start = 0
+    for size in rng.integers(1, 5000, size=200):
+        cut.add(rows[start:start + size])
+        start += size
+        if start >= len(rows):
+            break
+    cut.add(rows[start:])
+    assert cut.count == whole.count == len(rows)
+    for stat in ("mean", "rms", "mean_abs", "max", "max_abs"):
+        a, b = getattr(whole, stat)(), getattr(cut, stat)()
+        assert a.tobytes() == b.tobytes(), stat  # bit for bit
+    np.testing.assert_allclose(whole.mean(), rows.mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(whole.rms(), np.sqrt(np.mean(rows**2, axis=0)), rtol=1e-13)
+    np.testing.assert_array_equal(whole.max_abs(), np.abs(rows).max(axis=0))
+    np.testing.assert_array_equal(whole.last, rows[-1])

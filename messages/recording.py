@@ -369,11 +369,14 @@ class _ChannelBuilder:
                 self.chunks[name].append(_column(values))
                 self.pending[name] = []
 
-    def result(self) -> tuple[np.ndarray, dict[str, Any]]:
+    def raw(self) -> tuple[np.ndarray, dict[str, Any]]:
+        """(k, fields) in the order the rows came."""
         self._flush()
         k = np.concatenate(self.steps) if self.steps else np.zeros(0, dtype=np.int64)
-        return _in_step_order(k, {name: _joined(self.chunks.pop(name))
-                                  for name in list(self.chunks)})
+        return k, {name: _joined(self.chunks.pop(name)) for name in list(self.chunks)}
+
+    def result(self) -> tuple[np.ndarray, dict[str, Any]]:
+        return _in_step_order(*self.raw())
 
 
 def _in_step_order(k: np.ndarray, fields: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
@@ -407,11 +410,13 @@ WINDOW_RECORDS = 1 << 15
 
 @dataclass
 class _Piece:
-    """One chunk's rows of one channel, in step order, with their log times."""
+    """One chunk's rows of one channel, in step order, with their log times and the chunk's
+    offset (file order, which equal steps keep)."""
 
     log_time: np.ndarray
     k: np.ndarray
     fields: dict[str, Any]
+    offset: int
 
 
 def read_windows(path: str | Path, *, window_records: int = WINDOW_RECORDS
@@ -443,10 +448,18 @@ def read_windows(path: str | Path, *, window_records: int = WINDOW_RECORDS
                                           "the summary does not define")
                 builder = _ChannelBuilder(channel.metadata.get("type", ""))
                 builder.add_rows(_json_rows(data, path))
-                k, fields = builder.result()
-                log_time = np.sort(np.array(batch.log_times[channel_id], dtype=np.uint64),
-                                   kind="stable")
-                pending.setdefault(channel_id, []).append(_Piece(log_time, k, fields))
+                k, fields = builder.raw()
+                log_time = np.array(batch.log_times[channel_id], dtype=np.uint64)
+                if not bool(np.all(k[1:] >= k[:-1])):
+                    order = np.argsort(k, kind="stable")
+                    k, log_time = k[order], log_time[order]
+                    fields = {name: _reorder(column, order) for name, column in fields.items()}
+                if not bool(np.all(log_time[1:] >= log_time[:-1])):
+                    raise McapFormatError(
+                        f"{path}: on {channel.topic} the log times do not grow with the step k "
+                        "(not written by cosim?); load_recording reads such a file whole")
+                pending.setdefault(channel_id, []).append(
+                    _Piece(log_time, k, fields, span.offset))
                 held += len(data)
                 read += len(data)
             last = i + 1 == len(spans)
@@ -476,8 +489,10 @@ def _window(channels: Mapping[int, Any], pending: dict[int, list[_Piece]], bound
                 taken.append(piece)
                 continue
             before = piece.log_time < bound
-            if before.any():
-                taken.append(_rows_where(piece, before))
+            if not before.any():
+                kept.append(piece)
+                continue
+            taken.append(_rows_where(piece, before))
             kept.append(_rows_where(piece, ~before))
         if kept:
             pending[channel_id] = kept
@@ -486,6 +501,7 @@ def _window(channels: Mapping[int, Any], pending: dict[int, list[_Piece]], bound
             del pending[channel_id]
         if not taken:
             continue
+        taken.sort(key=lambda piece: piece.offset)  # file order: equal steps keep it
         k = np.concatenate([piece.k for piece in taken])
         names = list(taken[0].fields)
         k, fields = _in_step_order(k, {name: _joined([piece.fields[name] for piece in taken])
@@ -529,4 +545,4 @@ def _rows_where(piece: _Piece, mask: np.ndarray) -> _Piece:
     fields = {name: (column[mask] if isinstance(column, np.ndarray)
                      else [row for row, keep in zip(column, mask, strict=True) if keep])
               for name, column in piece.fields.items()}
-    return _Piece(piece.log_time[mask], piece.k[mask], fields)
+    return _Piece(piece.log_time[mask], piece.k[mask], fields, piece.offset)

@@ -22,7 +22,7 @@ from typing import Any
 
 from cosim.messages.recording import Channel, load_recording
 from cosim.orchestrator.config import load_experiment
-from cosim.orchestrator.run import execute
+from cosim.orchestrator.run import execute, save_metrics
 from cosim.services.runtime.experiment import Experiment
 
 
@@ -50,6 +50,13 @@ class RunResult:
 
     @property
     def metrics(self) -> dict[str, Any]:
+        """The summary's metrics; a run that did not complete ends without them, and they
+        are computed from its recording (and saved in its summary.json) on first use."""
+        if "metrics_not_computed" in self.summary and (self.folder / "recording.mcap").exists():
+            try:
+                save_metrics(self.experiment, self.folder, self.summary)
+            except OSError:  # summary.json not writable: the summary here still has them
+                pass
         return self.summary.get("metrics", {})
 
     @property

@@ -271,6 +271,7 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
     from cosim.messages.mcapfile import McapFormatError
     from cosim.orchestrator.metrics import recording_metrics
     from cosim.orchestrator.plots import run_experiment
+    from cosim.orchestrator.run import store_metrics
 
     run = Path(args.run)
     problem = _recorded_run_problem(run)
@@ -278,31 +279,39 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     try:
-        metrics = recording_metrics(run_experiment(run), run)
-    except ExperimentError as err:
+        exp = run_experiment(run)
+    except (ExperimentError, OSError, ValueError) as err:
         print(f"error: cannot read the run's experiment: {err}", file=sys.stderr)
         return 2
+    summary_path = run / "summary.json"
+    summary = None
+    if not args.print_only:
+        try:
+            summary = json.loads(summary_path.read_text())
+        except (OSError, ValueError) as err:
+            summary = err
+        if not isinstance(summary, dict):
+            print(f"error: {summary_path} is not a run summary ({summary}); `--print-only` "
+                  "prints the metrics without it", file=sys.stderr)
+            return 1
+    try:
+        metrics = recording_metrics(exp, run)
     except McapFormatError as err:
         print(f"error: {run / 'recording.mcap'} cannot be read: {err}", file=sys.stderr)
         return 1
-    print(json.dumps(metrics, indent=2, allow_nan=False, default=str))
-    if args.print_only:
-        return 0
-    summary_path = run / "summary.json"
-    try:
-        summary = json.loads(summary_path.read_text())
-    except (OSError, ValueError) as err:
-        print(f"error: cannot read {summary_path} ({err}); the metrics above are not saved",
+    except OSError as err:
+        print(f"error: cannot read {run / 'recording.mcap'}: {os_reason(err)}", file=sys.stderr)
+        return 1
+    except Exception as err:  # a metric's own failure: said in one line, no traceback
+        print(f"error: computing the metrics of {run} failed: {type(err).__name__}: {err}",
               file=sys.stderr)
         return 1
-    summary.pop("metrics_not_computed", None)
-    summary["metrics"] = metrics
-    partial = summary_path.with_name(summary_path.name + ".part")
+    print(json.dumps(metrics, indent=2, allow_nan=False, default=str))
+    if summary is None:
+        return 0
     try:
-        partial.write_text(json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n")
-        partial.replace(summary_path)
+        store_metrics(run, summary, metrics)
     except OSError as err:
-        partial.unlink(missing_ok=True)
         print(f"error: cannot write {summary_path}: {os_reason(err)}; the metrics above are "
               "not saved", file=sys.stderr)
         return 1

@@ -138,7 +138,8 @@ class Series:
         self.last = np.full(columns, np.nan)
 
     def add(self, rows: np.ndarray) -> None:
-        rows = np.asarray(rows, dtype=np.float64).reshape(-1, self.columns)
+        rows = np.asarray(rows, dtype=np.float64)
+        rows = rows.reshape(len(rows), self.columns)
         if len(rows) == 0:
             return
         self.count += len(rows)
@@ -204,8 +205,8 @@ class TrackingMetrics:
         self._ee: dict[str, Series] = {}
         self._deflections: dict[str, Series] = {}
         self._ee_finite = {c: True for c, _, _ in self._pairs}
-        self._layout: dict[str, tuple[tuple[Joint, ...], list[tuple[int, int, float]],
-                                      list[int]]] = {}
+        self._layout: dict[str, tuple[tuple[Joint, ...], list[int]]] = {}
+        self._springs = {c: springs_of(exp, c) for c, _, _ in self._pairs}
         # a producer that names no end-effector site has only a placeholder ee_pos
         self._ee_kept = {c: ee_not_reported(exp, a.split(".", 1)[0], finite=True) is None
                          for c, _, a in self._pairs}
@@ -213,21 +214,22 @@ class TrackingMetrics:
     def feed(self, channels: Mapping[str, Channel]) -> TrackingMetrics:
         for controller, dname, aname in self._pairs:
             desired, actual = channels.get(dname), channels.get(aname)
-            if actual is not None and len(actual):
-                self._ee_finite[controller] &= bool(np.all(np.isfinite(actual["ee_pos"])))
-            if desired is None or actual is None:
+            if actual is None:
                 continue
-            if controller not in self._layout:
-                joints = joints_of(self.exp, controller, desired["q"].shape[1])
-                springs = springs_of(self.exp, controller)
-                tracked = [j for j in range(len(joints))
-                           if j not in {m for m, _, _ in springs}]
-                self._layout[controller] = (joints, springs, tracked)
-            _, springs, tracked = self._layout[controller]
-            if springs:
+            self._ee_finite[controller] &= bool(np.all(np.isfinite(actual["ee_pos"])))
+            springs = self._springs[controller]
+            if springs:  # from every recorded state, whether or not a reference is beside it
                 q = actual["q"]
                 self._deflections.setdefault(controller, Series(len(springs))).add(
                     np.stack([q[:, m] - n * q[:, lk] for m, lk, n in springs], axis=1))
+            if desired is None:
+                continue
+            if controller not in self._layout:
+                joints = joints_of(self.exp, controller, desired["q"].shape[1])
+                tracked = [j for j in range(len(joints))
+                           if j not in {m for m, _, _ in springs}]
+                self._layout[controller] = (joints, tracked)
+            _, tracked = self._layout[controller]
             _, i_d, i_a = aligned_steps(desired, actual)
             if len(i_d) == 0:
                 continue
@@ -244,7 +246,8 @@ class TrackingMetrics:
             err = self._errors.get(controller)
             if err is None:
                 continue
-            joints, springs, tracked = self._layout[controller]
+            joints, tracked = self._layout[controller]
+            springs = self._springs[controller]
             entry: dict[str, Any] = {
                 "compared_steps": err.count,
                 "joints": [joints[j].name for j in tracked],
@@ -527,43 +530,71 @@ def torque_metrics(channels: Mapping[str, Channel]) -> dict[str, Any]:
 PREDICTION_LOOKBACK_STEPS = 1 << 16
 
 
-class _PredictionTrack:
-    """One predicting participant's pairing of predictions with the states that followed."""
+class PredictionTrack:
+    """One predicting participant's pairing of its predictions with the states that
+    followed, fed window by window: states are kept back PREDICTION_LOOKBACK_STEPS, and a
+    prediction whose successor state has not been read yet waits for it.
 
-    def __init__(self, dt: float) -> None:
+    With ``figure_stride`` it also keeps, for a figure, the pairs of the first prediction
+    of every ``figure_stride`` steps: (t of the state that followed, prediction row, state).
+    """
+
+    def __init__(self, dt: float, figure_stride: int | None = None) -> None:
         self.dt = dt
-        self.seen_all = False  # its prediction, its input and the state channel were recorded
+        self.seen = {"prediction": False, "input": False, "state": False}
         self.n: int | None = None
         self.states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.last_state = -1
-        self.waiting: list[tuple[np.ndarray, int]] = []  # (prediction row, source step)
+        # (prediction step, prediction row, source step)
+        self.waiting: list[tuple[int, np.ndarray, int]] = []
         self.errors: Series | None = None  # prediction − the state that followed
         self.guess_errors: Series | None = None  # q + q̇·dt − the state that followed
         self.stds: Series | None = None
+        self.figure_stride = figure_stride
+        self._last_bucket = -1
+        self.figure_pairs: list[tuple[float, np.ndarray, np.ndarray]] = []
 
-    def feed(self, pred: Channel, seen: Channel, actual: Channel) -> None:
-        self.seen_all = True
-        if self.n is None:
-            self.n = sum(1 for x in pred["names"][0] if x.startswith("q_next["))
-        q, dq = actual["q"], actual["dq"]
-        for i, k in enumerate(actual.k.tolist()):
-            self.states[k] = (q[i], dq[i])
-        if len(actual.k):
+    @property
+    def seen_all(self) -> bool:
+        """Its prediction, its input and the state channel were all recorded."""
+        return all(self.seen.values())
+
+    def feed(self, pred: Channel | None, seen: Channel | None, actual: Channel | None) -> None:
+        if actual is not None and len(actual):
+            self.seen["state"] = True
+            q, dq = actual["q"], actual["dq"]
+            for i, k in enumerate(actual.k.tolist()):
+                self.states[k] = (q[i], dq[i])
             self.last_state = max(self.last_state, int(actual.k.max()))
-        source = dict(zip(seen.k.tolist(), seen["values"][:, 0].astype(int).tolist(),
-                          strict=True))
-        values = pred["values"]
-        rows = self.waiting + [(values[i], source.get(k, -1))
-                               for i, k in enumerate(pred.k.tolist())]
+        rows = self.waiting
         self.waiting = []
+        if pred is not None and seen is not None and len(pred):
+            self.seen["prediction"] = self.seen["input"] = True
+            if self.n is None:
+                self.n = sum(1 for x in pred["names"][0] if x.startswith("q_next["))
+            source = dict(zip(seen.k.tolist(), seen["values"][:, 0].astype(int).tolist(),
+                              strict=True))
+            values = pred["values"]
+            rows = rows + [(k, values[i], source.get(k, -1))
+                           for i, k in enumerate(pred.k.tolist())]
+        elif pred is not None and len(pred):
+            self.seen["prediction"] = True
+        elif seen is not None and len(seen):
+            self.seen["input"] = True
+        self._pair(rows)
+        oldest = self.last_state - PREDICTION_LOOKBACK_STEPS
+        if self.states and min(self.states) < oldest:
+            self.states = {k: v for k, v in self.states.items() if k >= oldest}
+
+    def _pair(self, rows: list[tuple[int, np.ndarray, int]]) -> None:
         errors, guess_errors, stds = [], [], []
         n = self.n
-        for row, s in rows:
+        for k, row, s in rows:
             if s < 0 or not np.all(np.isfinite(row)):
                 continue
             if s + 1 not in self.states:
                 if s + 1 > self.last_state:
-                    self.waiting.append((row, s))  # the state after it is still to come
+                    self.waiting.append((k, row, s))  # the state after it is still to come
                 continue
             if s not in self.states:
                 continue
@@ -572,15 +603,33 @@ class _PredictionTrack:
             guess = q_now + dq_now * self.dt
             guess_errors.append(guess - q_after)
             stds.append(np.sqrt(np.maximum(row[n:2 * n], 0.0)))
+            if self.figure_stride is not None and k // self.figure_stride != self._last_bucket:
+                self._last_bucket = k // self.figure_stride
+                self.figure_pairs.append(((s + 1) * self.dt, row, q_after))
         if errors:
             if self.errors is None:
                 self.errors, self.guess_errors, self.stds = Series(n), Series(n), Series(n)
             self.errors.add(np.array(errors))
             self.guess_errors.add(np.array(guess_errors))  # type: ignore[union-attr]
             self.stds.add(np.array(stds))  # type: ignore[union-attr]
-        oldest = self.last_state - PREDICTION_LOOKBACK_STEPS
-        if self.states and min(self.states) < oldest:
-            self.states = {k: v for k, v in self.states.items() if k >= oldest}
+
+
+def predicting(exp: Experiment) -> dict[str, str]:
+    """{participant: the key of the state it reads} of each that publishes ``prediction``."""
+    out = {}
+    for name, part in exp.participants.items():
+        if "prediction" not in part.ports.outputs or "state" not in part.ports.inputs:
+            continue
+        link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
+        if link is not None:
+            out[name] = link.key
+    return out
+
+
+def feed_prediction(track: PredictionTrack, name: str, key: str,
+                    channels: Mapping[str, Channel]) -> None:
+    track.feed(channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state"),
+               channels.get(key))
 
 
 class PredictionMetrics:
@@ -590,20 +639,12 @@ class PredictionMetrics:
     by window; a prediction whose successor state is in a later window waits for it."""
 
     def __init__(self, exp: Experiment) -> None:
-        self._tracks: dict[str, tuple[str, _PredictionTrack]] = {}
-        for name, part in exp.participants.items():
-            if "prediction" not in part.ports.outputs or "state" not in part.ports.inputs:
-                continue
-            link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
-            if link is not None:
-                self._tracks[name] = (link.key, _PredictionTrack(exp.dt))
+        self._tracks = {name: (key, PredictionTrack(exp.dt))
+                        for name, key in predicting(exp).items()}
 
     def feed(self, channels: Mapping[str, Channel]) -> PredictionMetrics:
         for name, (key, track) in self._tracks.items():
-            pred, seen = channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state")
-            actual = channels.get(key)
-            if pred is not None and seen is not None and actual is not None:
-                track.feed(pred, seen, actual)
+            feed_prediction(track, name, key, channels)
         return self
 
     def result(self) -> dict[str, Any]:
@@ -646,7 +687,8 @@ class RunMetrics:
 
     def result(self) -> dict[str, Any]:
         """{"tracking": ..., and "force", "torque", "prediction", "square_path" where there
-        is something to say}."""
+        is something to say}; a non-finite figure is null (NaN) or "inf"/"-inf", as JSON
+        has no such numbers."""
         out: dict[str, Any] = {"tracking": self.tracking.result()}
         for name, metric in (("force", self.force), ("torque", self.torque),
                              ("prediction", self.prediction),
@@ -654,17 +696,27 @@ class RunMetrics:
             value = metric.result()
             if value:
                 out[name] = value
-        return out
+        return json_safe(out)
 
 
-def recording_metrics(exp: Experiment, path: Path, *also: Any,
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced: NaN by None, ±inf by "inf"/"-inf"."""
+    if isinstance(value, float):
+        if math.isfinite(value):
+            return value
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, dict):
+        return {key: json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(item) for item in value]
+    return value
+
+
+def recording_metrics(exp: Experiment, path: Path, *,
                       window_records: int = WINDOW_RECORDS) -> dict[str, Any]:
     """RunMetrics of a recording (a run folder or its recording.mcap), read window by
-    window so that it holds a few MB whatever the run's length; each of ``also`` (for
-    instance a ThinnedRecording) is fed the same windows."""
+    window so that it holds a few MB whatever the run's length."""
     metrics = RunMetrics(exp)
     for window in read_windows(path, window_records=window_records):
         metrics.feed(window)
-        for consumer in also:
-            consumer.feed(window)
     return metrics.result()

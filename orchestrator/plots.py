@@ -22,12 +22,15 @@ from cosim.messages.recording import (
 from cosim.orchestrator.config import Experiment, parse_experiment
 from cosim.orchestrator.metrics import (
     TORQUE_SUFFIX,
+    PredictionTrack,
     aligned_steps,
     controller_settings,
     distance_to_polygon,
     ee_not_reported,
+    feed_prediction,
     guide_squares,
     joints_of,
+    predicting,
     springs_of,
     tracking_pairs,
 )
@@ -95,17 +98,29 @@ def figure_stride(rows: int) -> int:
     return max(1, -(-rows // FIGURE_SAMPLES))
 
 
+class FigureChannels(dict):
+    """Channels for figures, with each predicting participant's (t, prediction rows,
+    states) pairs made at full resolution before thinning (``prediction_pairs``)."""
+
+    prediction_pairs: dict[str, list[tuple[float, np.ndarray, np.ndarray]]]
+
+
 class ThinnedRecording:
     """The first row of every ``stride`` steps of each channel, gathered from a recording's
     windows (``read_windows``): what figures of a run of any length are drawn from. With a
-    stride of 1 it is the recording."""
+    stride of 1 it is the recording. A GP's predictions are paired with the state that
+    followed before thinning (the state one step later is not among the kept rows)."""
 
-    def __init__(self, stride: int) -> None:
+    def __init__(self, exp: Experiment, stride: int) -> None:
         self.stride = int(stride)
         self._parts: dict[str, list[Channel]] = {}
         self._last_bucket: dict[str, int] = {}
+        self._predictions = {name: (key, PredictionTrack(exp.dt, figure_stride=self.stride))
+                             for name, key in predicting(exp).items()}
 
     def feed(self, channels: Mapping[str, Channel]) -> ThinnedRecording:
+        for name, (key, track) in self._predictions.items():
+            feed_prediction(track, name, key, channels)
         for name, channel in channels.items():
             if self.stride == 1 or len(channel) == 0:
                 self._parts.setdefault(name, []).append(channel)
@@ -118,9 +133,12 @@ class ThinnedRecording:
             self._parts.setdefault(name, []).append(channel_rows(channel, keep))
         return self
 
-    def result(self) -> dict[str, Channel]:
-        return {name: parts[0] if len(parts) == 1 else joined_channels(parts)
-                for name, parts in self._parts.items()}
+    def result(self) -> FigureChannels:
+        out = FigureChannels({name: parts[0] if len(parts) == 1 else joined_channels(parts)
+                              for name, parts in self._parts.items()})
+        out.prediction_pairs = {name: track.figure_pairs
+                                for name, (_, track) in self._predictions.items()}
+        return out
 
 
 def _finish(fig: Any, exp: Experiment, what: str, path: Path, dpi: int) -> None:
@@ -309,6 +327,15 @@ def _prediction_series(exp: Experiment, channels: dict[str, Channel], name: str
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """(t of the predicted state, prediction, variance, actual state) of a GP's one-step
     predictions that have a model (finite) and whose successor state is recorded."""
+    pairs = getattr(channels, "prediction_pairs", {}).get(name)
+    if pairs is not None:  # paired before the recording was thinned
+        pred = channels.get(f"{name}.prediction")
+        if not pairs or pred is None:
+            return None
+        n = sum(1 for x in pred["names"][0] if x.startswith("q_next["))
+        t = np.array([p[0] for p in pairs])
+        rows = np.array([p[1] for p in pairs])
+        return t, rows[:, :n], np.maximum(rows[:, n:2 * n], 0.0), np.array([p[2] for p in pairs])
     link = next((lk for lk in exp.inputs_of(name) if lk.dst_port == "state"), None)
     pred, seen = channels.get(f"{name}.prediction"), channels.get(f"{name}.in.state")
     actual = channels.get(link.key) if link else None
@@ -448,10 +475,10 @@ def _ordinal(n: int) -> str:
     return f"{n}{suffix}"
 
 
-def thinned_recording(path: Path) -> tuple[dict[str, Channel], int]:
+def thinned_recording(exp: Experiment, path: Path) -> tuple[dict[str, Channel], int]:
     """(channels, stride): a recording thinned for figures, read window by window."""
     stride = figure_stride(recorded_rows(path))
-    thinned = ThinnedRecording(stride)
+    thinned = ThinnedRecording(exp, stride)
     for window in read_windows(path):
         thinned.feed(window)
     return thinned.result(), stride
@@ -484,6 +511,6 @@ def plot_run(folder: Path, *, fmt: str = "png", dpi: int = DEFAULT_DPI,
     """Redraw a run folder's figures into ``out`` (default: the run folder), from the
     recording thinned as the run's own figures were."""
     exp = run_experiment(folder)
-    channels, stride = thinned_recording(Path(folder))
+    channels, stride = thinned_recording(exp, Path(folder))
     return draw_figures(exp, channels, Path(out) if out else Path(folder), fmt=fmt, dpi=dpi,
                         stride=stride)

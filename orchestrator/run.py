@@ -14,10 +14,15 @@ from pathlib import Path
 from typing import Any
 
 from cosim import messages
-from cosim.messages.recording import SPILL_NAME, RecordingWriter, recorded_rows
+from cosim.messages.recording import SPILL_NAME, RecordingWriter, read_windows, recorded_rows
 from cosim.orchestrator import inprocess
 from cosim.orchestrator.config import Experiment, to_toml
-from cosim.orchestrator.metrics import controller_settings, overrides_of, recording_metrics
+from cosim.orchestrator.metrics import (
+    RunMetrics,
+    controller_settings,
+    overrides_of,
+    recording_metrics,
+)
 from cosim.orchestrator.outcome import DiskWriteError, RunOutcome, print_failure
 from cosim.orchestrator.plots import ThinnedRecording, draw_figures, figure_stride
 from cosim.orchestrator.progress import Progress
@@ -160,15 +165,11 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
             "all": f"the run did not complete ({outcome.status}); `cosim plot "
                    f"{folder.path}` draws its figures from what was recorded"}
     else:
-        stride = figure_stride(recorded_rows(folder.recording))
-        thinned = ThinnedRecording(stride) if exp.recording.plot else None
-        try:
-            metrics = recording_metrics(exp, folder.recording, *filter(None, [thinned]))
-        except Exception as err:  # metrics must never cost the user the run folder
-            log.exception("computing metrics failed")
-            metrics["error"] = f"{type(err).__name__}: {err}"
-            thinned = None
-        _figures(exp, None if thinned is None else thinned.result(), stride, folder, summary)
+        metrics, channels, stride, unread = _read_back(exp, folder.recording)
+        if unread:
+            summary["figures_not_drawn"] = {"all": unread}
+        else:
+            _figures(exp, channels, stride, folder, summary)
     summary["metrics"] = metrics
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
     try:
@@ -181,6 +182,31 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
     return summary
 
 
+def save_metrics(exp: Experiment, folder: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """Compute the metrics of a run folder's recording (a run that did not complete ends
+    without them) into ``summary`` and write it to the folder's summary.json; returns the
+    metrics. Raises McapFormatError for an unreadable recording, OSError when summary.json
+    cannot be written (``summary`` holds the metrics either way)."""
+    metrics = recording_metrics(exp, Path(folder))
+    store_metrics(Path(folder), summary, metrics)
+    return metrics
+
+
+def store_metrics(folder: Path, summary: dict[str, Any], metrics: dict[str, Any]) -> None:
+    """Put ``metrics`` into ``summary`` and write it as the folder's summary.json, whole or
+    not at all (OSError)."""
+    summary.pop("metrics_not_computed", None)
+    summary["metrics"] = metrics
+    path = Path(folder) / "summary.json"
+    partial = path.with_name(path.name + ".part")
+    try:
+        partial.write_text(json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n")
+        partial.replace(path)
+    except OSError:
+        partial.unlink(missing_ok=True)
+        raise
+
+
 def record_events(exp: Experiment, recorder: RecordingWriter, last_completed: int) -> None:
     """Channel ``events``: every scenario event that took effect, at its step.
 
@@ -191,6 +217,54 @@ def record_events(exp: Experiment, recorder: RecordingWriter, last_completed: in
         if event.step <= last_completed:
             recorder.add("events", event.step,
                          messages.Event(event.index, event.target, event.describe()))
+
+
+def _read_back(exp: Experiment, recording: Path
+               ) -> tuple[dict[str, Any], dict[str, Any] | None, int, str]:
+    """One pass over a completed run's recording, window by window: (metrics, the channels
+    thinned for its figures or None without figures, their stride, why the figures cannot
+    be drawn or ""). A failure in the metrics or in the thinning costs only that part; none
+    costs the run folder."""
+    metrics: dict[str, Any] = {}
+    run_metrics: RunMetrics | None = RunMetrics(exp)
+    thinned: ThinnedRecording | None = None
+    stride, unread = 1, ""
+    try:
+        stride = figure_stride(recorded_rows(recording))
+        thinned = ThinnedRecording(exp, stride) if exp.recording.plot else None
+        for window in read_windows(recording):
+            if run_metrics is not None:
+                try:
+                    run_metrics.feed(window)
+                except Exception as err:  # a metric's bug must not cost the figures
+                    log.exception("computing metrics failed")
+                    metrics["error"] = f"{type(err).__name__}: {err}"
+                    run_metrics = None
+            if thinned is not None:
+                try:
+                    thinned.feed(window)
+                except Exception as err:
+                    log.exception("thinning the recording for the figures failed")
+                    unread = f"{type(err).__name__}: {err}"
+                    thinned = None
+    except Exception as err:  # the recording itself does not read back
+        log.exception("reading the recording back failed")
+        return {"error": f"{type(err).__name__}: {err}"}, None, stride, \
+            f"the recording could not be read ({type(err).__name__}: {err})"
+    if run_metrics is not None:
+        try:
+            metrics = run_metrics.result()
+        except Exception as err:
+            log.exception("computing metrics failed")
+            metrics = {"error": f"{type(err).__name__}: {err}"}
+    channels = None
+    if thinned is not None:
+        try:
+            channels = thinned.result()
+        except Exception as err:
+            log.exception("thinning the recording for the figures failed")
+            unread = f"{type(err).__name__}: {err}"
+    return metrics, channels, stride, unread
 
 
 def _figures(exp: Experiment, channels: dict[str, Any] | None, stride: int,

@@ -128,6 +128,15 @@ def run_cell(task: CellTask) -> CellResult:
     run_status = summary.get("status", "")
     if run_status == "interrupted":
         return CellResult(task.id, task.hash, "interrupted", summary.get("reason", ""))
+    if "metrics_not_computed" in summary and (folder / "recording.mcap").exists():
+        # A run that did not complete ends without its metrics; a study still tabulates
+        # what its failed cells recorded (their status says they failed).
+        from cosim.orchestrator.run import save_metrics
+
+        try:
+            save_metrics(exp, folder, summary)
+        except Exception as err:  # the cell stays failed; its metrics columns say why
+            log.warning("cell %s: its metrics could not be computed: %s", task.id, err)
     values, notes = measure_cell(task.metrics, summary, folder, exp.dt, task.variant)
     status, reason = "completed", ""
     if code != 0 or run_status != "completed":

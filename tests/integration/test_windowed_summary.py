@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from cosim.messages import recording
-from cosim.messages.recording import load_recording, read_windows
+from cosim.messages.recording import channel_rows, joined_channels, load_recording, read_windows
 from cosim.orchestrator import plots
 from cosim.orchestrator.cli import main
 from cosim.orchestrator.config import load_experiment
 from cosim.orchestrator.metrics import (
+    RunMetrics,
     force_metrics,
     prediction_metrics,
     recording_metrics,
@@ -45,6 +46,27 @@ def _whole(exp, channels):
     return out
 
 
+def _torn(channels, size, drop):
+    """Windows of ``size`` steps with ``drop`` left out of every third one, and the same
+    rows as one window."""
+    last = max(int(c.k.max()) for c in channels.values())
+    windows = []
+    for i, start in enumerate(range(0, last + 1, size)):
+        window = {}
+        for name, channel in channels.items():
+            if name == drop and i % 3 == 1:
+                continue
+            rows = (channel.k >= start) & (channel.k < start + size)
+            if rows.any():
+                window[name] = channel_rows(channel, rows)
+        windows.append(window)
+    pieces = {}
+    for window in windows:
+        for name, channel in window.items():
+            pieces.setdefault(name, []).append(channel)
+    return windows, {name: joined_channels(parts) for name, parts in pieces.items()}
+
+
 @pytest.mark.parametrize("label", sorted(RUNS))
 def test_metrics_read_window_by_window_equal_those_of_the_whole_recording(tmp_path, label,
                                                                          monkeypatch):
@@ -59,6 +81,16 @@ def test_metrics_read_window_by_window_equal_those_of_the_whole_recording(tmp_pa
     windows = list(read_windows(folder.path, window_records=997))
     assert len(windows) > 5
     assert recording_metrics(exp, folder.path, window_records=997) == whole
+    # windows where a channel is missing (a run cut short: the plant one step ahead of the
+    # controller, a GP behind its state): the same figures as those rows all at once
+    drop = {"quickstart": "controller.desired", "impedance_contact": "surface.sensor",
+            "eimc_leg_cuff": "controller.desired", "gp_online": "gp.prediction",
+            "rmpvdc_guided_square": "controller.desired"}[label]
+    cut, joined = _torn(load_recording(folder.path), size=97, drop=drop)
+    fed = RunMetrics(exp)
+    for window in cut:
+        fed.feed(window)
+    assert fed.result() == RunMetrics(exp).feed(joined).result()
     family = {"quickstart": "tracking", "impedance_contact": "force",
               "eimc_leg_cuff": "torque", "gp_online": "prediction",
               "rmpvdc_guided_square": "square_path"}[label]
@@ -74,7 +106,7 @@ def test_figures_of_a_long_run_are_drawn_from_every_nth_step_and_say_so(tmp_path
     assert code == 0, summary["reason"]
     assert summary["figures_step_stride"] == 4
     assert summary["figures"]["tracking"] == "tracking.png"
-    thinned, stride = plots.thinned_recording(folder.path)
+    thinned, stride = plots.thinned_recording(exp, folder.path)
     whole = load_recording(folder.path)
     assert stride == 4
     for name, channel in whole.items():
@@ -111,3 +143,17 @@ def test_cosim_metrics_names_a_folder_with_only_the_spill(tmp_path, capsys):
     assert main(["metrics", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert f"`cosim recover {tmp_path}` rebuilds the recording first" in err
+
+
+def test_a_long_gp_run_still_draws_its_prediction_figure(tmp_path, monkeypatch):
+    # thinning keeps the first step of each 4: the state after a prediction is paired first
+    monkeypatch.setattr(plots, "FIGURE_SAMPLES", 200)
+    exp = load_experiment(ROOT / "experiments" / "gp_online.toml", overrides=GP_SMALL)
+    code, folder, summary = execute(exp, tmp_path / "gp", in_process=True, quiet=True)
+    assert code == 0, summary["reason"]
+    assert summary["figures_step_stride"] == 4
+    assert summary["figures"]["prediction"] == "prediction.png", summary["figures_not_drawn"]
+    channels, _ = plots.thinned_recording(exp, folder.path)
+    pairs = channels.prediction_pairs["gp"]
+    steps = summary["metrics"]["prediction"]["gp"]["predicted_steps"]
+    assert steps // 4 <= len(pairs) <= steps // 4 + 2

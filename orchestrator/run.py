@@ -119,7 +119,7 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
         "stepping_time_s": stepping,
         "steps_per_second": completed / stepping if stepping > 0 else 0.0,
         # this process's (the whole run's in-process; each participant reports its own):
-        # while stepping, and at the end (metrics and figures hold the run's arrays)
+        # while stepping, and over the whole run, reading back the metrics and figures
         "stepping_peak_rss_mb": outcome.stepping_peak_rss_mb,
         "peak_rss_mb": peak_rss_mb(),
         # the rate over time, every 4096 steps: [seconds since stepping began, steps done]
@@ -171,6 +171,7 @@ def summarise(exp: Experiment, outcome: RunOutcome, folder: RunFolder, run_id: s
         else:
             _figures(exp, channels, stride, folder, summary)
     summary["metrics"] = metrics
+    summary["peak_rss_mb"] = peak_rss_mb()  # the metrics and figures included
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
     try:
         folder.summary.write_text(text)

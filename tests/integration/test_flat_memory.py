@@ -11,10 +11,11 @@ import pytest
 from tests.helpers import arm_experiment
 
 # Before the recording streamed, an in-process run grew by ~3.2 KB per step and the
-# orchestrator by ~2.3 KB per step while stepping. Stepping must now be flat; after it, the
-# metrics hold the run's arrays (~650 bytes per step for this arm, measured over 10⁵ steps).
+# orchestrator by ~2.3 KB per step while stepping; the end of the run, loading the whole
+# recording for the metrics and figures, by ~650 bytes a step more. Both must now be flat
+# (the recording is read back window by window into running statistics).
 STEPPING_GROWTH_MB = 40.0
-END_GROWTH_MB = 100.0
+END_GROWTH_MB = 40.0
 
 
 def _peaks(cli, tmp_path, steps: int, *flags: str) -> dict[str, float]:

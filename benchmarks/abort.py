@@ -4,7 +4,8 @@ A distributed run of the lock-step benchmark's arm is started with `cosim run`; 
 orchestrator's recording.spill holds the records of the wanted number of steps, the
 controller is killed with SIGKILL, and the time from the kill to the orchestrator's exit
 is measured (noticing the death, telling the others, converting what is left of the
-recording, reading it back for the metrics, writing summary.json).
+recording, writing summary.json; a run that did not complete does not read its recording
+back for metrics or figures).
 """
 
 from __future__ import annotations

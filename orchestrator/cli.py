@@ -57,6 +57,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for warning in summary["warnings"][len(exp.warnings):]:
         print(f"warning: {warning}", file=sys.stderr)
     _print_summary(summary, folder.path)
+    _FINISHED.append(True)
     return code
 
 
@@ -69,6 +70,8 @@ def _print_summary(summary: dict, folder: Path) -> None:
         print(f"  reason: {summary['reason']}")
     if summary.get("overrides"):
         print("  overrides: " + ", ".join(f"{k}={v}" for k, v in summary["overrides"].items()))
+    if summary.get("metrics_not_computed"):
+        print(f"  metrics: not computed: {summary['metrics_not_computed']}")
     metrics = summary.get("metrics", {})
     for controller, m in metrics.get("tracking", {}).items():
         names = m.get("joints") or [f"q{j + 1}" for j in range(len(m["joint_rmse_rad"]))]
@@ -110,11 +113,13 @@ def _print_summary(summary: dict, folder: Path) -> None:
 def _cmd_serve(args: argparse.Namespace) -> int:
     from cosim.orchestrator.serve import serve
 
-    return serve(args.participant, Path(args.experiment), connect=args.connect,
+    code = serve(args.participant, Path(args.experiment), connect=args.connect,
                  listen=args.listen, run_id=args.run_id, timeout=args.timeout,
                  credentials=Path(args.credentials) if args.credentials else None,
                  tls=Path(args.tls) if args.tls else None, insecure=args.insecure,
                  quiet=args.quiet)
+    _FINISHED.append(True)
+    return code
 
 
 def _cmd_router(args: argparse.Namespace) -> int:
@@ -892,12 +897,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Set by `cosim run` and `cosim serve` once everything they do is on disk or sent: the
+# program then ends without tearing the interpreter down, which for MuJoCo's, pinocchio's and
+# SciPy's modules takes 0.2-0.3 s (more on a loaded machine) that the end of a failed run
+# would otherwise spend twice, in a participant's exit and in the orchestrator's.
+_FINISHED: list[bool] = []
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _setup_logging(args.verbose)
     try:
-        return args.func(args)
+        code = args.func(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
@@ -905,6 +917,12 @@ def main(argv: list[str] | None = None) -> int:
         # `cosim inspect RUN | head`: the reader left; that is not an error of ours.
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - stdout for the exit path
         return 0
+    if argv is None and _FINISHED:  # the program itself, not a caller of main([...])
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

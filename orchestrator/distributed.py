@@ -770,7 +770,10 @@ class Orchestrator:
                 if outcome.status != "completed" and down is not None:
                     self._update_progress()
                     print_failure(outcome.reason, self.min_done)
+                    began = time.monotonic()
                     self._abort_participants(down)
+                    log.debug("abort: the others' last reports took %.3f s",
+                              time.monotonic() - began)
             except KeyboardInterrupt:
                 pass
             finally:
@@ -778,8 +781,12 @@ class Orchestrator:
                     probe.stop()
                 # Reaped first, closed after: a participant asks, just before it exits,
                 # whether its final report arrived (Keys.delivered), and needs us to answer.
+                began = time.monotonic()
                 self._reap()
+                reaped = time.monotonic()
                 session.close()
+                log.debug("end: reaping the processes %.3f s, closing the session %.3f s",
+                          reaped - began, time.monotonic() - reaped)
                 if self.access is not None:
                     access.remove_access(self.folder)
         self._update_progress()

@@ -355,14 +355,18 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
         written = False
     finally:
         progress.finish()
+        began = time.monotonic()
         try:
             recorder.close()
         except OSError as err:
             if written:
                 _fail_on_write(outcome, folder.recording.name + ".part", err)
             written = False
+    closed = time.monotonic()
     spill = folder.path / SPILL_NAME
     problem = verify_recording(folder.recording, recorder.count) if written else ""
+    log.debug("end: the recording's last records written in %.3f s, verified in %.3f s",
+              closed - began, time.monotonic() - closed)
     if problem:
         if spill.exists():
             problem += (f"; {SPILL_NAME} is kept: move recording.mcap aside and `cosim "
@@ -371,8 +375,10 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
     elif written:
         # recording.mcap reads back complete: the crash-safety copy has done its job
         spill.unlink(missing_ok=True)
+    began = time.monotonic()
     release_memory()
     summary = summarise(exp, outcome, folder, run_id, execution)
+    log.debug("end: the summary took %.3f s", time.monotonic() - began)
     if outcome.ok:
         return 0, folder, summary
     return (130 if outcome.status == "interrupted" else 1), folder, summary

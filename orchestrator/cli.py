@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import logging
 import os
@@ -898,9 +899,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # Set by `cosim run` and `cosim serve` once everything they do is on disk or sent: the
-# program then ends without tearing the interpreter down, which for MuJoCo's, pinocchio's and
-# SciPy's modules takes 0.2-0.3 s (more on a loaded machine) that the end of a failed run
-# would otherwise spend twice, in a participant's exit and in the orchestrator's.
+# program then runs its exit functions and ends without unloading the interpreter, which
+# for MuJoCo's, pinocchio's and SciPy's modules takes 0.2-0.3 s (more on a loaded machine)
+# that the end of a failed run would otherwise spend twice, in a participant's exit and in
+# the orchestrator's.
 _FINISHED: list[bool] = []
 
 
@@ -918,7 +920,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - stdout for the exit path
         return 0
     if argv is None and _FINISHED:  # the program itself, not a caller of main([...])
-        logging.shutdown()
+        # what is registered to run at exit still runs (logging's flush, the removal of
+        # extracted FMUs); only the unloading of the modules is skipped
+        atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

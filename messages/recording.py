@@ -513,11 +513,16 @@ def _window(channels: Mapping[int, Any], pending: dict[int, list[_Piece]], bound
     return out, left
 
 
+def _masked(fields: Mapping[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """Each field's rows where ``mask`` is true (arrays indexed, lists of rows filtered)."""
+    return {name: (column[mask] if isinstance(column, np.ndarray)
+                   else [row for row, keep in zip(column, mask, strict=True) if keep])
+            for name, column in fields.items()}
+
+
 def channel_rows(channel: Channel, mask: np.ndarray) -> Channel:
     """The rows of ``channel`` where ``mask`` is true, as a Channel of their own."""
-    fields = {name: (column[mask] if isinstance(column, np.ndarray)
-                     else [row for row, keep in zip(column, mask, strict=True) if keep])
-              for name, column in channel.fields.items()}
+    fields = _masked(channel.fields, mask)
     columns = _named_columns(fields) if channel.type == "NamedVector" else {}
     return Channel(channel.name, channel.type, channel.k[mask], fields, columns)
 
@@ -542,7 +547,5 @@ def recorded_rows(path: str | Path) -> int:
 
 
 def _rows_where(piece: _Piece, mask: np.ndarray) -> _Piece:
-    fields = {name: (column[mask] if isinstance(column, np.ndarray)
-                     else [row for row, keep in zip(column, mask, strict=True) if keep])
-              for name, column in piece.fields.items()}
-    return _Piece(piece.log_time[mask], piece.k[mask], fields, piece.offset)
+    return _Piece(piece.log_time[mask], piece.k[mask], _masked(piece.fields, mask),
+                  piece.offset)

@@ -263,14 +263,20 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
-def _recorded_run_problem(run: Path) -> str | None:
-    """Why ``run`` is not a run folder with a recording to read, or None."""
+def _recorded_run(folder: str) -> Path | None:
+    """``folder`` as a run folder with a recording to read; None, once it has said why on
+    stderr, when it is not one."""
+    run = Path(folder)
+    problem = None
     if (run / SPILL_NAME).exists() and not (run / "recording.mcap").exists():
-        return (f"{run} has no recording.mcap, only {SPILL_NAME}; `cosim recover {run}` "
-                "rebuilds the recording first")
-    if not (run / "recording.mcap").exists() or not (run / "experiment.resolved.toml").exists():
-        return f"{run} is not a run folder (needs recording.mcap and experiment.resolved.toml)"
-    return None
+        problem = (f"{run} has no recording.mcap, only {SPILL_NAME}; `cosim recover {run}` "
+                   "rebuilds the recording first")
+    elif not (run / "recording.mcap").exists() or not (run / "experiment.resolved.toml").exists():
+        problem = f"{run} is not a run folder (needs recording.mcap and experiment.resolved.toml)"
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return None
+    return run
 
 
 def _cmd_metrics(args: argparse.Namespace) -> int:
@@ -279,10 +285,8 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
     from cosim.orchestrator.plots import run_experiment
     from cosim.orchestrator.run import store_metrics
 
-    run = Path(args.run)
-    problem = _recorded_run_problem(run)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
+    run = _recorded_run(args.run)
+    if run is None:
         return 2
     try:
         exp = run_experiment(run)
@@ -329,10 +333,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from cosim.messages.mcapfile import McapFormatError
     from cosim.orchestrator.plots import plot_run
 
-    run = Path(args.run)
-    problem = _recorded_run_problem(run)
-    if problem:
-        print(f"error: {problem}", file=sys.stderr)
+    run = _recorded_run(args.run)
+    if run is None:
         return 2
     try:
         drawn, skipped = plot_run(run, fmt=args.format, dpi=args.dpi,

@@ -123,18 +123,23 @@ class RecordDecoder:
 
 # Uncompressed bytes per chunk of a recording (tests make it small to get many chunks).
 CHUNK_BYTES = CHUNK_SIZE
+# A real-time run that writes its recording while it steps (in one process) compresses a
+# chunk within a step's slack: a 1 MiB chunk took 7-9 ms, five steps at 1 kHz.
+REALTIME_CHUNK_BYTES = 1 << 16
 
 
 class RecordingWriter:
     """Writes messages to recording.mcap as they come; ``close`` leaves a complete file."""
 
-    def __init__(self, path: Path, dt: float, metadata: Mapping[str, str] | None = None) -> None:
+    def __init__(self, path: Path, dt: float, metadata: Mapping[str, str] | None = None,
+                 chunk_bytes: int | None = None) -> None:
         self.path = Path(path)
         self.dt = dt
         # Written under a temporary name: recording.mcap exists only once it is complete.
         self._partial = self.path.with_name(self.path.name + ".part")
         self._file = open(self._partial, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = McapWriter(self._file, library="cosim", chunk_size=CHUNK_BYTES)
+        self._writer = McapWriter(self._file, library="cosim",
+                                  chunk_size=CHUNK_BYTES if chunk_bytes is None else chunk_bytes)
         if metadata:
             self._writer.add_metadata("cosim", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}

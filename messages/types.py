@@ -21,9 +21,11 @@ __all__ = [
     "JointState",
     "NamedVector",
     "Matrix",
+    "Pace",
     "Prediction",
     "Probe",
     "StepDone",
+    "StepLags",
     "Wrench",
     "array",
 ]
@@ -149,6 +151,27 @@ class StepDone:
 
 
 @message
+@dataclass(frozen=True, eq=False, slots=True)
+class StepLags:
+    """Participant -> orchestrator, real time: how late (s) it finished each of the steps
+    ``first``, ``first`` + 1, ... against the step's end on the shared wall clock (negative:
+    early); sent just before the StepDone that reports those steps."""
+
+    participant: str = wire(Str())
+    first: int = wire(Int(minimum=0))
+    lags: np.ndarray = wire(Floats())
+
+
+@message
+@dataclass(frozen=True, slots=True)
+class Pace:
+    """Orchestrator -> participants, real time: step k starts at ``start_us`` / 1e6 + k * dt /
+    realtime_factor on the wall clock (Unix time, microseconds); sent before every Grant."""
+
+    start_us: int = wire(Int(minimum=0))
+
+
+@message
 @dataclass(frozen=True, slots=True)
 class Abort:
     """Stop the run; says who aborted, why and at which step."""
@@ -173,7 +196,8 @@ class Event:
 class Status:
     """Participant -> orchestrator, on request: where the step loop is right now.
 
-    ``phase`` is one of starting, building, handshake, granted-wait, waiting (for an input;
+    ``phase`` is one of starting, building, handshake, granted-wait, paced-wait (real time:
+    before the wall-clock start of its next step), waiting (for an input;
     ``waiting_on`` names it as "producer.port@step"), running (inside its own code) or
     finished; ``step`` is the step being worked on and ``last_done`` the last completed.
     """

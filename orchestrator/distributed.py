@@ -3,12 +3,12 @@
 The orchestrator is off the critical path in lock-step mode: participants wait on each
 other's data, and the grant window (``grant_window`` steps ahead of the slowest
 participant) only bounds the skew. In strict mode every step is a barrier through the
-orchestrator; in real-time mode grants are paced on the wall clock.
+orchestrator; in real-time mode the participants pace themselves on the wall clock from the
+start the orchestrator gives (its Pace) and report how late they finished each step.
 """
 
 from __future__ import annotations
 
-import array
 import logging
 import math
 import os
@@ -16,12 +16,12 @@ import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import zenoh
 
 from cosim import messages
@@ -38,11 +38,15 @@ from cosim.orchestrator.outcome import DiskWriteError, RunOutcome, print_failure
 from cosim.orchestrator.runfolder import os_reason
 from cosim.services.runtime import access, bus
 from cosim.services.runtime.memory import peak_rss_mb
+from cosim.services.runtime.pacing import LagBook
 
 log = logging.getLogger("cosim.orchestrator")
 
 _UP = 1
 _ALIVE = 2
+# reports waiting on zenoh's side for the thread that takes them in (a full channel would
+# hold the router's link, so it is far larger than a run ever has outstanding)
+_UP_CAPACITY = 1 << 16
 _VANISH_GRACE = 0.3
 # Stall watch: after this long without a completed step the orchestrator starts asking
 # everyone's status, at most once per period, each query waiting at most the timeout. The
@@ -56,6 +60,11 @@ _EXIT_REPORT_GRACE = 1.0
 _CONVERT_SLICE = 0.01
 BACKLOG_LIMIT = 100_000
 _STATUS_QUERY_PERIOD = 0.25
+# Real time: step 0 starts this long after the first grant is sent, so that every
+# participant has the Pace and the grant before its first step is due, and the first
+# reports' puts (which block for 5-7 ms while the links warm up) land before the clock
+# runs. 0.02 s let step 0 start 12-26 ms late; 0.2 s removed those start-up overruns.
+_PACE_LEAD = 0.2
 _STATUS_QUERY_TIMEOUT = 0.5
 # Silence is blamed only after this many status queries in a row went unanswered, as well as
 # step_deadline of silence: one late reply (a loaded machine) is not a frozen participant.
@@ -66,6 +75,15 @@ _SILENT_QUERIES = 3
 _OVERSLEEP = 1.0
 _ABORT_FLUSH = 0.5
 _EXIT_GRACE = 3.0
+
+
+def _forward_up(subscriber: zenoh.Subscriber, put: Any) -> None:
+    """Moves every report into the loop's queue until the subscriber is undeclared."""
+    try:
+        for sample in subscriber:
+            put((_UP, sample.payload.to_bytes()))
+    except zenoh.ZError:  # the session closed under the blocking receive
+        pass
 
 
 class _Peer:
@@ -179,10 +197,10 @@ class Orchestrator:
         self.min_done_changed = time.monotonic()
         self._last_status_query = 0.0
         self._busy_noted: set[tuple[str, int]] = set()
-        self.realtime: dict[str, Any] = {}
-        # real time: every completed step's lag behind its wall-clock deadline (s), 4 bytes a
-        # step, for the distribution in summary.json
-        self.lags = array.array("f")
+        # real time: every step's lag behind its end on the wall clock (8 bytes a step)
+        self.lagbook = LagBook(exp.steps, exp.dt / exp.realtime_factor, exp.realtime_factor,
+                               exp.max_lag) if exp.mode == "realtime" else None
+        self.pace: messages.Pace | None = None
 
     # -- zenoh callbacks (Zenoh threads) ---------------------------------------------
     def _on_lobby(self, query: zenoh.Query) -> None:
@@ -315,6 +333,12 @@ class Orchestrator:
             if problem:
                 self._reject("impossible progress report", f"from {peer.name!r}: {problem}")
                 return
+        elif isinstance(body, messages.StepLags):
+            problem = self._lags_problem(peer, body)
+            if problem:
+                self._reject("impossible step lags", f"from {peer.name!r}: {problem}")
+                return
+            self.lagbook.add(body.first, body.lags)
         peer.heard(time.monotonic())
         if isinstance(body, messages.StepDone):
             if body.records and not self.spill_failed:
@@ -359,6 +383,18 @@ class Orchestrator:
                 return f"it records on {channel!r}, not a channel of its own"
             if not (isinstance(k, int) and 0 <= k < self.exp.steps):
                 return f"it records step {k!r}, outside the run's 0..{self.exp.steps - 1}"
+        return ""
+
+    def _lags_problem(self, peer: _Peer, body: messages.StepLags) -> str:
+        """Why a participant's step lags cannot be true ("" when they can)."""
+        if self.lagbook is None:
+            return "this run is not in real time"
+        if body.participant != peer.name:
+            return f"it claims to be {body.participant!r}"
+        end = body.first + len(body.lags)
+        if body.first <= peer.done or end > min(self.grant, self.exp.steps):
+            return (f"lags of steps {body.first}..{end - 1}, but it had reported steps up to "
+                    f"{peer.done} and steps up to {self.grant - 1} were granted")
         return ""
 
     def _reject(self, reason: str, detail: str) -> None:
@@ -475,6 +511,8 @@ class Orchestrator:
         # silence passes step_deadline.
         if computing or unanswered or stalled_for <= exp.step_deadline:
             return None
+        if any(s.phase == "paced-wait" for s in statuses.values()):
+            return None  # real time slower than step_deadline a step: on schedule
         waiting = [s for s in statuses.values() if s.phase == "waiting"]
         if waiting:
             # Blame a wait only once it has lasted step_deadline on the same message.
@@ -551,15 +589,12 @@ class Orchestrator:
                 self.progress(done)
             self.outcome.note_pace(done + 1)
 
-    def _grant_target(self, now: float, t0: float) -> int:
+    def _grant_target(self) -> int:
         exp = self.exp
         if exp.mode == "strict":
             target = self.min_done + 2
         else:
             target = self.min_done + 1 + self.window
-        if exp.mode == "realtime":
-            paced = int((now - t0) * exp.realtime_factor / exp.dt) + 1
-            target = min(target, paced)
         return min(target, exp.steps)
 
     def _skip(self, seconds: float) -> None:
@@ -570,23 +605,6 @@ class Orchestrator:
         for peer in self.peers.values():
             peer.skip(seconds)
 
-    def _track_realtime(self, t0: float, previous_done: int) -> None:
-        """Count steps completed after their wall-clock deadline; fail if told to."""
-        exp = self.exp
-        rt = self.realtime
-        now = time.monotonic()
-        step_wall = exp.dt / exp.realtime_factor
-        for k in range(previous_done + 1, self.min_done + 1):
-            lag = now - (t0 + (k + 1) * step_wall)
-            self.lags.append(lag)
-            if lag > step_wall:  # later than one whole step: an overrun
-                rt["overruns"] = rt.get("overruns", 0) + 1
-            if lag > rt.get("max_lag_s", 0.0):
-                rt["max_lag_s"] = lag
-            if exp.max_lag is not None and lag > exp.max_lag:
-                self.outcome.abort(f"fell behind real time by {lag * 1000:.1f} ms at step {k} "
-                                   f"(max_lag {exp.max_lag * 1000:g} ms)")
-                return
 
     # -- the run ----------------------------------------------------------------------
     def _step_loop(self, session: zenoh.Session, down: list[zenoh.Publisher]) -> None:
@@ -595,33 +613,31 @@ class Orchestrator:
         self.outcome.stepping_started_at = time.time()
         self.min_done_changed = t0
         last_grant_sent = 0.0
-        realtime = exp.mode == "realtime"
-        if realtime:
-            self.realtime = {"realtime_factor": exp.realtime_factor, "overruns": 0,
-                             "max_lag_s": 0.0}
+        lagbook = self.lagbook
+        if lagbook is not None:
+            self.pace = messages.Pace(start_us=round((time.time() + _PACE_LEAD) * 1e6))
         turn_at = t0
         while self.outcome.status == "running":
             now = time.monotonic()
             if now - turn_at > _OVERSLEEP:
                 self._skip(now - turn_at - _OVERSLEEP)
             turn_at = now
-            target = self._grant_target(now, t0)
+            target = self._grant_target()
             # Re-sent now and then: a grant lost before a subscriber was known is repaired.
             if target > self.grant or now - last_grant_sent > 0.2:
                 self.grant = max(self.grant, target)
+                if self.pace is not None:
+                    self._send(down, self.pace)  # the same start every time
                 self._send(down, messages.Grant(until=self.grant))
                 last_grant_sent = now
-            timeout = 0.05
-            if realtime and self.grant < exp.steps:
-                next_step_at = t0 + self.grant * exp.dt / exp.realtime_factor
-                timeout = min(timeout, max(0.0, next_step_at - time.monotonic()))
-            self._drain(timeout)
-            previous = self.min_done
+            self._drain(0.05)
             self._update_progress()
             if self.backlog and self.grant - self.min_done > self.window // 2:
                 self._convert_backlog(time.monotonic() + _CONVERT_SLICE)
-            if realtime and self.min_done > previous:
-                self._track_realtime(t0, previous)
+            if lagbook is not None:
+                late = lagbook.settle(self.min_done)
+                if late:
+                    self.outcome.abort(late)
             if all(p.final for p in self.peers.values()):
                 self.outcome.status = "completed"
                 self.outcome.stepping_finished_at = time.time()
@@ -730,8 +746,14 @@ class Orchestrator:
         probe: LatencyProbe | None = None
         try:
             put = self.queue.put
-            entities.append(session.declare_subscriber(
-                self.keys.up_all, lambda s: put((_UP, s.payload.to_bytes()))))
+            # Reports wait in a channel on zenoh's side and a thread of ours takes them in:
+            # a Python callback would hold the link that also carries the participants'
+            # data to each other (every message passes this router) until it got the GIL.
+            up = session.declare_subscriber(self.keys.up_all,
+                                            zenoh.handlers.FifoChannel(_UP_CAPACITY))
+            entities.append(up)
+            threading.Thread(target=_forward_up, args=(up, put), name="cosim-up",
+                             daemon=True).start()
             entities.append(session.liveliness().declare_subscriber(
                 self.keys.alive_all,
                 lambda s: put((_ALIVE, (str(s.key_expr).rsplit("/", 1)[-1],
@@ -793,10 +815,9 @@ class Orchestrator:
         outcome.last_completed = self.min_done
         outcome.finished_at = time.time()
         outcome.rejected = dict(self.rejected)
-        if self.realtime:
-            step_wall = self.exp.dt / self.exp.realtime_factor
-            self.realtime.update(lag_distribution(self.lags, step_wall))
-        outcome.realtime = self.realtime
+        if self.lagbook is not None:
+            self.lagbook.settle(self.min_done)
+            outcome.realtime = self.lagbook.distribution()
         for name, peer in self.peers.items():
             info: dict[str, Any] = {"kind": self.exp.participants[name].kind, "pid": peer.pid,
                                     "host": peer.host, "last_completed_step": peer.done}
@@ -860,15 +881,3 @@ class Orchestrator:
         if self.decoder.malformed:
             self.outcome.notes.append(
                 f"{self.decoder.malformed} recorded messages were malformed and left out")
-
-
-def lag_distribution(lags: array.array, step_wall: float) -> dict[str, float]:
-    """Percentiles of the steps' lags behind their wall-clock deadlines, in ms, and the share
-    of steps that overran (finished more than one step late), for summary.json."""
-    if not lags:
-        return {"steps_timed": 0}
-    values = np.frombuffer(lags, dtype=np.float32).astype(np.float64)
-    p50, p99, p999 = np.quantile(values, [0.5, 0.99, 0.999], method="higher") * 1e3
-    return {"steps_timed": int(values.size), "lag_p50_ms": float(p50),
-            "lag_p99_ms": float(p99), "lag_p999_ms": float(p999),
-            "overrun_fraction": float(np.count_nonzero(values > step_wall) / values.size)}

@@ -8,6 +8,7 @@ the loop over steps, progress, and a watchdog for a participant that never retur
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -28,11 +29,23 @@ from cosim.services.runtime.core import (
 from cosim.services.runtime.inputs import input_record
 from cosim.services.runtime.memory import peak_rss_mb
 from cosim.services.runtime.node import quiet_gc
+from cosim.services.runtime.pacing import (
+    LagBook,
+    Pacer,
+    background,
+    prompt_gil_handover,
+    sleep_until,
+)
 
 log = logging.getLogger("cosim.inprocess")
 
 # Every 4096 steps what was recorded goes to the recording's sink, so memory stays flat.
 _FLUSH_MASK = 4095
+# Real time flushes every 32 steps: a flush of 4096 steps took 140-160 ms of the step loop
+# (the quickstart at 1 kHz fell that far behind every 4.1 s); 32 steps' worth fits the slack.
+_REALTIME_FLUSH_MASK = 31
+# Real time: every 64 steps the steps' lags are counted and max_lag judged.
+_LAG_MASK = 63
 
 
 class RecordingSinkFailed(Exception):
@@ -124,13 +137,26 @@ class InProcessRun:
         outcome.stepping_started_at = time.time()
         gc_quiet = quiet_gc()
         gc_quiet.__enter__()
+        gil = prompt_gil_handover() if exp.mode == "realtime" else contextlib.nullcontext()
+        gil.__enter__()
         # Every participant at every step (no period > 1): no modulo per phase.
         every_step = [(name, call) for period, name, call in plan] \
             if all(period == 1 for period, _, _ in plan) else None
         progress = self.progress
+        pacer = book = None
+        flush_mask = _FLUSH_MASK
+        if exp.mode == "realtime":
+            flush_mask = _REALTIME_FLUSH_MASK
+            period = exp.dt / exp.realtime_factor
+            pacer = Pacer(time.monotonic(), period)
+            book = LagBook(exp.steps, period, exp.realtime_factor, exp.max_lag)
         try:
             for k in range(exp.steps):
                 self.k = k
+                if pacer is not None:
+                    background.open()  # the slack is the background work's
+                    sleep_until(pacer.start_of(k))
+                    background.close()
                 if every_step is not None:
                     for name, call in every_step:
                         self.current_name = name
@@ -141,13 +167,21 @@ class InProcessRun:
                             self.current_name = name
                             call(k)
                 self.last_completed = k
+                if pacer is not None:
+                    pacer.finished(k, time.monotonic())
+                    if k & _LAG_MASK == _LAG_MASK and self._too_late(pacer, book, k):
+                        break
                 if progress is not None and k & 255 == 0:
                     progress(k)
-                if k & _FLUSH_MASK == _FLUSH_MASK:
-                    outcome.note_pace(k + 1)
+                if k & flush_mask == flush_mask:
+                    if k & _FLUSH_MASK == _FLUSH_MASK:
+                        outcome.note_pace(k + 1)
                     self.flush()
-            outcome.status = "completed"
-            outcome.stepping_finished_at = time.time()
+            if book is not None:
+                self._too_late(pacer, book, self.last_completed)  # the last < 64 steps
+            if outcome.status == "running":
+                outcome.status = "completed"
+                outcome.stepping_finished_at = time.time()
         except KeyboardInterrupt:
             outcome.abort(f"interrupted (Ctrl-C) during step {self.last_completed + 1}",
                           status="interrupted")
@@ -161,13 +195,27 @@ class InProcessRun:
             outcome.abort(f"participant {name!r} failed at step {k}: "
                           f"{type(err).__name__}: {err}", participant=name)
         finally:
+            background.open()
+            gil.__exit__(None, None, None)
             gc_quiet.__exit__(None, None, None)
             watchdog.stop()
+            if book is not None:
+                self._too_late(pacer, book, self.last_completed)
+                outcome.realtime = book.distribution()
             outcome.stepping_peak_rss_mb = peak_rss_mb()
             outcome.last_completed = self.last_completed
             outcome.finished_at = time.time()
             self._collect()
         return outcome
+
+    def _too_late(self, pacer: Pacer, book: LagBook, done: int) -> bool:
+        """Count the steps timed since the last call; abort if one broke max_lag."""
+        first, lags = pacer.take()
+        book.add(first, lags)
+        late = book.settle(done)
+        if late and self.outcome.status == "running":
+            self.outcome.abort(late)
+        return bool(late)
 
     def _collect(self) -> None:
         for member in self.members.values():

@@ -14,7 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from cosim import messages
-from cosim.messages.recording import SPILL_NAME, RecordingWriter, read_windows, recorded_rows
+from cosim.messages.recording import (
+    REALTIME_CHUNK_BYTES,
+    SPILL_NAME,
+    RecordingWriter,
+    read_windows,
+    recorded_rows,
+)
 from cosim.orchestrator import inprocess
 from cosim.orchestrator.config import Experiment, to_toml
 from cosim.orchestrator.metrics import (
@@ -327,7 +333,9 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
         folder.resolved.write_text(resolved_toml(exp, run_id, execution))
         recorder = RecordingWriter(folder.recording, exp.dt,
                                    {"run_id": run_id, "experiment": exp.name,
-                                    "dt": repr(exp.dt)})
+                                    "dt": repr(exp.dt)},
+                                   chunk_bytes=REALTIME_CHUNK_BYTES
+                                   if in_process and exp.mode == "realtime" else None)
         if not in_process:
             (folder.path / "logs").mkdir(exist_ok=True)
     except OSError as err:  # nothing has run yet: refused like any unusable folder

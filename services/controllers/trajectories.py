@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -13,6 +14,7 @@ import numpy as np
 from cosim.services.robot.dynamics import ArmDynamics
 from cosim.services.robot.ik import RedundantIK
 from cosim.services.robot.planes import PLANES
+from cosim.services.runtime.pacing import background
 
 
 def _per_joint(name: str, values: Sequence[float] | float, n: int) -> np.ndarray:
@@ -139,6 +141,8 @@ class SampledTrajectory:
 
     def _wait_for_worker(self) -> None:
         if self._worker is not None:
+            # The step needs it now: a worker held back for real time's slack must go on.
+            background.open()
             self._worker.join()
             self._worker = None
 
@@ -162,12 +166,15 @@ class SampledTrajectory:
         start = c * self.chunk_steps
         stop = min(start + self.chunk_steps, self.steps)
         parts: list[tuple[np.ndarray, ...]] = []
+        gate = background.background() if yielding else contextlib.nullcontext()
         try:
-            for first in range(start, stop, _SLICE_ROWS):
-                *rows, carry = self._rows(first, min(first + _SLICE_ROWS, stop), carry)
-                parts.append(tuple(rows))
-                if yielding:
-                    time.sleep(0)  # let the stepping thread have the GIL between slices
+            with gate:
+                for first in range(start, stop, _SLICE_ROWS):
+                    background.pause()  # (real time: only in the step loop's slack)
+                    *rows, carry = self._rows(first, min(first + _SLICE_ROWS, stop), carry)
+                    parts.append(tuple(rows))
+                    if yielding:
+                        time.sleep(0)  # let the stepping thread have the GIL between slices
             chunk.rows = tuple(_frozen(np.ascontiguousarray(np.concatenate(column),
                                                             dtype=np.float64))
                                for column in zip(*parts, strict=True))  # type: ignore[assignment]
@@ -539,6 +546,7 @@ def _solve_path(
             # Newton steps finish it.
             q_prev, dq_prev, ddq_prev = carry
             q = q_prev + dt * dq_prev + (0.5 * dt * dt) * ddq_prev
+        background.pause()  # a row is ~60 µs; a slice of 64 would not fit a 1 ms step's slack
         q, jac, residual = solver.solve(x_des[r], q)
         if not residual < tolerance:
             raise ValueError(

@@ -35,6 +35,13 @@ from cosim.services.runtime.core import (
 from cosim.services.runtime.experiment import Experiment
 from cosim.services.runtime.inputs import Rejected, input_record
 from cosim.services.runtime.memory import peak_rss_mb
+from cosim.services.runtime.pacing import (
+    Pacer,
+    background,
+    monotonic_from_wall,
+    prompt_gil_handover,
+    sleep_until,
+)
 from cosim.services.runtime.participant import Participant
 
 log = logging.getLogger("cosim.node")
@@ -42,6 +49,11 @@ log = logging.getLogger("cosim.node")
 _INBOX_CAPACITY = 16384
 _REPORT_SECONDS = 0.25
 _PROBE_SECONDS = 0.02
+# Real time reports every this many steps (lock-step: a quarter of the grant window). The
+# records are encoded in each step's slack, so a report is only a put; small frequent puts
+# spread that cost evenly, where one put of 64 steps cost 5-20 ms at once and overran
+# (quickstart at 1 kHz: 8.6 % of steps overran at 64, 1.2 % at 8).
+_REALTIME_REPORT_EVERY = 8
 # How long a participant waits, before closing its session, for the orchestrator to confirm
 # that its final report arrived (a completed run; one that was aborted)
 _DELIVERY_SECONDS = 10.0
@@ -75,7 +87,7 @@ class RunAborted(RuntimeFailure):
 class Hosted:
     """One participant a node hosts: its member of the step core and what it hands up."""
 
-    __slots__ = ("name", "build", "participant", "member", "records", "seen", "up",
+    __slots__ = ("name", "build", "participant", "member", "records", "seen", "ready", "up",
                  "encode", "records_bodies")
 
     def __init__(self, name: str, build: Callable[[], Participant]) -> None:
@@ -88,6 +100,9 @@ class Hosted:
         # loop never lose or double a record)
         self.records: list[Record] = []
         self.seen: list[Seen] = []
+        # records already in their recorded bytes, waiting for the next report (in real time
+        # each step's are encoded in its slack, so a report is one put, not a burst of work)
+        self.ready: list[tuple[str, int, bytes]] = []
         self.up: zenoh.Publisher | None = None
         self.encode: Callable[[Any, str, int], bytes] | None = None
         # a recorded output no transport encodes (consumed only in this process): its
@@ -137,6 +152,9 @@ class Node:
         self.counters = {"undecodable": 0, "foreign": 0, "late": 0}
         self.probed: dict[int, bool] = {}  # id(input side) -> heard a probe, remote inputs
         self._entities: list[Any] = []
+        # real time: the shared schedule, from the orchestrator's Pace (None until then)
+        self.realtime = exp.mode == "realtime"
+        self.pacer: Pacer | None = None
 
     # the one-participant view, which most callers and tests use
     @property
@@ -274,6 +292,11 @@ class Node:
             if type(body) is messages.Grant:
                 if body.until > self.grant:
                     self.grant = body.until
+            elif type(body) is messages.Pace:
+                if self.realtime and self.pacer is None:
+                    exp = self.exp
+                    self.pacer = Pacer(monotonic_from_wall(body.start_us),
+                                       exp.dt / exp.realtime_factor)
             elif type(body) is messages.Abort:
                 raise RunAborted(body.reason)
             return
@@ -352,7 +375,8 @@ class Node:
         hello_sent = False
         next_probe = 0.0
         self.phase = "handshake"
-        while self.grant == 0:
+        # (real time: the Pace comes before the first Grant, on the same route)
+        while self.grant == 0 or (self.realtime and self.pacer is None):
             now = time.monotonic()
             if now >= next_probe:
                 for pub, probe in probes:
@@ -382,31 +406,48 @@ class Node:
         self.waiting_on = ""
 
     def _report(self, final: bool = False) -> None:
-        run = self.run_id
         with self.records_lock:
             done = self.last_done
+            lags = self.pacer.take() if self.pacer is not None else None
             batches = []
             for hosted in self.hosted:
-                records = hosted.records[:]
-                del hosted.records[:len(records)]
-                seen = hosted.seen[:]
-                del hosted.seen[:len(seen)]
-                src = hosted.name
-                if hosted.records_bodies:
-                    # An output consumed only inside this process is recorded as the message
-                    # itself (no transport encoded it): encoded here, the same bytes.
-                    records = [(channel, k, data if type(data) is bytes
-                                else hosted.encode(data, channel.split(".", 1)[1], k))
-                               for channel, k, data in records]
-                records.extend((channel, k, messages.encode(input_record(sample), run=run,
-                                                            src=src, port=channel, k=k))
-                               for channel, k, sample in seen)
+                self._encode_records(hosted)
+                records = hosted.ready
+                hosted.ready = []
                 batches.append((hosted, records))
         for hosted, records in batches:
+            if lags is not None and lags[1]:
+                # before the StepDone of those steps, on the same route: the orchestrator has
+                # a step's lags by the time it knows the step done
+                self._send_up(hosted, messages.StepLags(participant=hosted.name, first=lags[0],
+                                                        lags=messages.array(lags[1])))
             stats = self.stats(hosted) if final else {}
             self._send_up(hosted, messages.StepDone(participant=hosted.name, k=done,
                                                     final=final, records=tuple(records),
                                                     stats=stats))
+
+    def _encode_records(self, hosted: Hosted) -> None:
+        """Moves what the step loop appended into ``hosted.ready``, encoded; the caller holds
+        records_lock (slice and delete: the step loop may append meanwhile)."""
+        run = self.run_id
+        records = hosted.records[:]
+        del hosted.records[:len(records)]
+        seen = hosted.seen[:]
+        del hosted.seen[:len(seen)]
+        src = hosted.name
+        ready = hosted.ready
+        if hosted.records_bodies:
+            # An output consumed only inside this process is recorded as the message
+            # itself (no transport encoded it): encoded here, the same bytes.
+            encode = hosted.encode
+            ready.extend((channel, k, data if type(data) is bytes
+                          else encode(data, channel.split(".", 1)[1], k))
+                         for channel, k, data in records)
+        else:
+            ready.extend(records)
+        ready.extend((channel, k, messages.encode(input_record(sample), run=run,
+                                                  src=src, port=channel, k=k))
+                     for channel, k, sample in seen)
 
     def stats(self, hosted: Hosted | None = None) -> dict[str, float]:
         hosted = hosted or self.hosted[0]
@@ -437,16 +478,24 @@ class Node:
         single = len(members) == 1
         period = self.hosted[0].member.period
         calls = [call for _, _, call in plan]
-        mode = exp.mode
-        report_every = 1 if mode in ("strict", "realtime") else max(1, exp.grant_window // 4)
+        report_every = 1 if exp.mode == "strict" else max(1, exp.grant_window // 4)
+        if exp.mode == "realtime":
+            report_every = min(report_every, _REALTIME_REPORT_EVERY)
         next_report = report_every
         last_report_time = time.monotonic()
+        pacer = self.pacer
+        records_lock = self.records_lock
         for k in range(exp.steps):
             self.k = k
             if k >= self.grant:
                 self.phase = "granted-wait"
                 while k >= self.grant:
                     self._pump()
+            if pacer is not None:
+                self.phase = "paced-wait"
+                background.open()  # the slack is the background work's
+                sleep_until(pacer.start_of(k), self._drain)
+                background.close()
             self.phase = "running"
             if single:
                 if k % period == 0:
@@ -457,7 +506,16 @@ class Node:
                     if k % every == 0:
                         self.current = name
                         call(k)
-            self.last_done = k
+            if pacer is not None:
+                with records_lock:  # a status query's report takes lags and step together
+                    pacer.finished(k, time.monotonic())
+                    self.last_done = k
+                    # in this step's slack, not in a burst at the report that would make
+                    # the steps after it late
+                    for hosted in self.hosted:
+                        self._encode_records(hosted)
+            else:
+                self.last_done = k
             if k + 1 >= next_report:
                 next_report = k + 1 + report_every
                 last_report_time = time.monotonic()
@@ -485,8 +543,12 @@ class Node:
             self._handshake()
             log.debug("%s: stepping; Zenoh peers: %d", self.name,
                       len(list(self.session.info.peers_zid())))
-            with quiet_gc():
-                self._steps()
+            try:
+                with quiet_gc(), (prompt_gil_handover() if self.realtime
+                                  else contextlib.nullcontext()):
+                    self._steps()
+            finally:
+                background.open()
             self._report(final=True)
             self._await_delivery(_DELIVERY_SECONDS)
             return 0

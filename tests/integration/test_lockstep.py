@@ -116,6 +116,15 @@ def test_strict_mode_gives_the_same_values_as_lockstep(tmp_path):
     same_values(lockstep, strict)
 
 
+def test_realtime_in_one_process_records_what_lockstep_records(tmp_path):
+    # real time in one process flushes its recording every 32 steps, in smaller MCAP chunks
+    path = arm_experiment(tmp_path, steps=300, command_extra="delay = 1")
+    _, lockstep, _ = run(path, tmp_path, "ls", in_process=True)
+    _, paced, summary = run(path, tmp_path, "rt", in_process=True, overrides=["mode=realtime"])
+    assert summary["realtime"]["steps_timed"] == 300
+    same_values(lockstep, paced)
+
+
 def test_realtime_mode_paces_the_run_and_counts_overruns(tmp_path):
     path = arm_experiment(tmp_path, steps=300, mode="realtime")
     _, _, summary = run(path, tmp_path, "rt")

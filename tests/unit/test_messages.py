@@ -31,10 +31,12 @@ from cosim.messages import (
     JointState,
     Matrix,
     NamedVector,
+    Pace,
     Prediction,
     Probe,
     Status,
     StepDone,
+    StepLags,
     Wrench,
     array,
     decode,
@@ -142,6 +144,8 @@ MESSAGES: dict[type, st.SearchStrategy] = {
     Status: st.builds(Status, text, st.integers(-1, 2**40), st.integers(-1, 2**40), text, text),
     Probe: st.builds(Probe, st.integers(0, 2**64 - 1)),
     Event: st.builds(Event, st.integers(0, 2**40), text.filter(bool), text),
+    StepLags: st.builds(StepLags, text, st.integers(0, 2**40), finite_array(0, 16)),
+    Pace: st.builds(Pace, st.integers(0, 2**63 - 1)),
 }
 any_message = st.one_of(list(MESSAGES.values()))
 

@@ -21,10 +21,12 @@ from cosim.messages import (
     JointState,
     Matrix,
     NamedVector,
+    Pace,
     Prediction,
     Probe,
     Status,
     StepDone,
+    StepLags,
     Wrench,
     array,
     decode,
@@ -129,6 +131,13 @@ CASES: list[tuple[str, object, dict, object]] = [
     ("probe_max", Probe(2**64 - 1), {}, None),
     ("event", Event(2, "plant", "plant.link2.mass = 4.5 ✓"), {"port": "events", "k": 1500},
      None),
+    # added with real time's self-pacing (pinned when the types were introduced)
+    ("step_lags", StepLags("plant", 8, array([-0.0005, 0.0, 0.0123, -0.0])), {}, None),
+    ("step_lags_none", StepLags("p", 0, array([])), {}, None),
+    ("step_lags_inf", StepLags("p", 0, array([math.inf])), {},
+     "body.lags: expected finite values, got np.float64(inf) at index 0"),
+    ("pace", Pace(1_766_620_000_123_456), {"src": "orchestrator"}, None),
+    ("pace_negative", Pace(-1), {}, "body.start_us: expected int >= 0, got -1"),
 ]
 
 

@@ -595,6 +595,11 @@ def _cmd_bench_abort(args: argparse.Namespace) -> int:
     return _table_bench("abort", args, lambda bench: bench.bench_abort(steps=tuple(args.steps)))
 
 
+def _cmd_bench_realtime_floor(args: argparse.Namespace) -> int:
+    return _table_bench("realtime_floor", args,
+                        lambda bench: bench.bench_floor(steps=args.steps))
+
+
 def _cmd_bench_recording(args: argparse.Namespace) -> int:
     return _table_bench("recording", args,
                         lambda bench: bench.bench_recording(count=args.records))
@@ -856,6 +861,13 @@ def build_parser() -> argparse.ArgumentParser:
                              help="kill the controller after about this many steps, one run "
                                   "each (default 5000 20000 50000)")
     bench_abort.set_defaults(func=_cmd_bench_abort)
+
+    bench_floor = bench_sub.add_parser("realtime-floor", help="overruns of two bare paced "
+                                       "1 kHz loops (no cosim), alone and beside a CPU hog")
+    bench_floor.add_argument("--json", action="store_true", help="print the figures as JSON")
+    bench_floor.add_argument("--steps", type=_positive, default=20_000,
+                             help="steps of each loop (default 20,000: 20 s a round)")
+    bench_floor.set_defaults(func=_cmd_bench_realtime_floor)
 
     bench_rec = bench_sub.add_parser("recording", help="µs per record to write, verify and "
                                      "read a recording: ours against the mcap package")

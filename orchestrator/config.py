@@ -505,11 +505,7 @@ def parse_experiment(
     startup_timeout = top.number("startup_timeout", 30.0, exclusive_minimum=0.0)
     step_compute_limit = top.number("step_compute_limit", 300.0, exclusive_minimum=0.0)
     grant_window = top.integer("grant_window", 256, minimum=1)
-    # Real time waits in each step's slack anyway: polling there only took CPU the other
-    # processes needed (quickstart, 40 s at 1 kHz on 2 cores: 1.05-1.09 % of steps overran
-    # polling 0.5 ms, 0.62-0.83 % blocking at once).
-    busy_wait = top.custom("busy_wait", _parse_seconds,
-                           0.0 if mode == "realtime" else 0.0005)
+    busy_wait = top.custom("busy_wait", _parse_seconds, 0.0005)
     rec = top.table_of("recording", {})
     recording = RecordingConfig(
         enabled=rec.boolean("enabled", True),

@@ -44,6 +44,7 @@ log = logging.getLogger("cosim.orchestrator")
 
 _UP = 1
 _ALIVE = 2
+_FORWARD_FAILED = 3
 # reports waiting on zenoh's side for the thread that takes them in (a full channel would
 # hold the router's link, so it is far larger than a run ever has outstanding)
 _UP_CAPACITY = 1 << 16
@@ -84,6 +85,9 @@ def _forward_up(subscriber: zenoh.Subscriber, put: Any) -> None:
             put((_UP, sample.payload.to_bytes()))
     except zenoh.ZError:  # the session closed under the blocking receive
         pass
+    except Exception as err:  # the run cannot go on without its reports: say so, stop it
+        log.exception("the thread taking in the participants' reports failed")
+        put((_FORWARD_FAILED, f"{type(err).__name__}: {err}"))
 
 
 class _Peer:
@@ -98,6 +102,7 @@ class _Peer:
         self.configured = False
         self.ready = False
         self.done = -1
+        self.lags_next = 0  # real time: the first step whose lag it has not sent yet
         self.final = False
         self.stats: dict[str, float] = {}
         self.vanished_at = 0.0
@@ -201,6 +206,7 @@ class Orchestrator:
         self.lagbook = LagBook(exp.steps, exp.dt / exp.realtime_factor, exp.realtime_factor,
                                exp.max_lag) if exp.mode == "realtime" else None
         self.pace: messages.Pace | None = None
+        self.up_channel: zenoh.Subscriber | None = None
 
     # -- zenoh callbacks (Zenoh threads) ---------------------------------------------
     def _on_lobby(self, query: zenoh.Query) -> None:
@@ -309,6 +315,9 @@ class Orchestrator:
     # -- inbound --------------------------------------------------------------------
     def _handle(self, item: tuple[int, Any]) -> None:
         kind, payload = item
+        if kind == _FORWARD_FAILED:
+            self.outcome.abort(f"the orchestrator stopped taking in reports: {payload}")
+            return
         if kind == _ALIVE:
             name, deleted = payload
             peer = self.peers.get(name)
@@ -339,6 +348,7 @@ class Orchestrator:
                 self._reject("impossible step lags", f"from {peer.name!r}: {problem}")
                 return
             self.lagbook.add(body.first, body.lags)
+            peer.lags_next = body.first + len(body.lags)
         peer.heard(time.monotonic())
         if isinstance(body, messages.StepDone):
             if body.records and not self.spill_failed:
@@ -392,10 +402,15 @@ class Orchestrator:
         if body.participant != peer.name:
             return f"it claims to be {body.participant!r}"
         end = body.first + len(body.lags)
-        if body.first <= peer.done or end > min(self.grant, self.exp.steps):
-            return (f"lags of steps {body.first}..{end - 1}, but it had reported steps up to "
-                    f"{peer.done} and steps up to {self.grant - 1} were granted")
+        # in order and without gaps: a status reply may have moved peer.done past them
+        if body.first != peer.lags_next or end > min(self.grant, self.exp.steps):
+            return (f"lags of steps {body.first}..{end - 1}, but its next were those of step "
+                    f"{peer.lags_next} and steps up to {self.grant - 1} were granted")
         return ""
+
+    def _lags_done(self) -> int:
+        """The last step whose lag every participant has sent (real time)."""
+        return min(p.lags_next for p in self.peers.values()) - 1
 
     def _reject(self, reason: str, detail: str) -> None:
         """Count a rejected message by reason; log each reason at most once a second."""
@@ -429,8 +444,25 @@ class Orchestrator:
             # closed session may still have its final report in flight.
             grace = 0.0 if peer.exit_code not in (None, 0) else _VANISH_GRACE
             if now - peer.vanished_at >= grace:
-                return peer
+                # Its liveliness travels apart from its reports: its final one may still be
+                # in zenoh's channel or in the forwarding thread's hands. Take them in first.
+                self._take_in_pending_reports()
+                if not peer.final:
+                    return peer
         return None
+
+    def _take_in_pending_reports(self) -> None:
+        up = self.up_channel
+        for _ in range(3):
+            time.sleep(0.002)  # (the forwarding thread finishes a put it is in the middle of)
+            while True:
+                try:
+                    item = self.queue.get_nowait()
+                except queue.Empty:
+                    break
+                self._handle(item)
+            while up is not None and (sample := up.try_recv()) is not None:
+                self._handle((_UP, sample.payload.to_bytes()))
 
     def _query_statuses(self, session: zenoh.Session) -> dict[str, messages.Status]:
         """Everyone's status, answered from each participant's Zenoh thread."""
@@ -635,9 +667,10 @@ class Orchestrator:
             if self.backlog and self.grant - self.min_done > self.window // 2:
                 self._convert_backlog(time.monotonic() + _CONVERT_SLICE)
             if lagbook is not None:
-                late = lagbook.settle(self.min_done)
+                late = lagbook.settle(self._lags_done())
                 if late:
                     self.outcome.abort(late)
+                    continue  # not "completed" by the same batch's final reports
             if all(p.final for p in self.peers.values()):
                 self.outcome.status = "completed"
                 self.outcome.stepping_finished_at = time.time()
@@ -752,6 +785,7 @@ class Orchestrator:
             up = session.declare_subscriber(self.keys.up_all,
                                             zenoh.handlers.FifoChannel(_UP_CAPACITY))
             entities.append(up)
+            self.up_channel = up
             threading.Thread(target=_forward_up, args=(up, put), name="cosim-up",
                              daemon=True).start()
             entities.append(session.liveliness().declare_subscriber(
@@ -816,7 +850,10 @@ class Orchestrator:
         outcome.finished_at = time.time()
         outcome.rejected = dict(self.rejected)
         if self.lagbook is not None:
-            self.lagbook.settle(self.min_done)
+            late = self.lagbook.settle(self._lags_done())
+            if late and outcome.status == "completed":
+                # the last steps broke max_lag: the run failed, though every step was done
+                outcome.status, outcome.reason, outcome.aborted_at = "aborted", late, time.time()
             outcome.realtime = self.lagbook.distribution()
         for name, peer in self.peers.items():
             info: dict[str, Any] = {"kind": self.exp.participants[name].kind, "pid": peer.pid,

@@ -96,6 +96,7 @@ class SampledTrajectory:
         self._last = self.steps - 1
         self._chunks: dict[int, _Chunk] = {}
         self._worker: threading.Thread | None = None
+        self._worker_owner = 0  # the thread that started it: its real-time slack is the worker's
         self._current = -1
         self._rows_now: Rows | None = None
         self._full: Rows | None = None
@@ -134,6 +135,7 @@ class SampledTrajectory:
         if following * self.chunk_steps <= self._last and following not in self._chunks:
             ahead = _Chunk()
             self._chunks[following] = ahead
+            self._worker_owner = threading.get_ident()
             self._worker = threading.Thread(
                 target=self._fill, args=(ahead, following, chunk.carry, True),
                 name="trajectory-chunk", daemon=True)
@@ -142,7 +144,7 @@ class SampledTrajectory:
     def _wait_for_worker(self) -> None:
         if self._worker is not None:
             # The step needs it now: a worker held back for real time's slack must go on.
-            background.open()
+            background.open(self._worker_owner)
             self._worker.join()
             self._worker = None
 
@@ -166,7 +168,8 @@ class SampledTrajectory:
         start = c * self.chunk_steps
         stop = min(start + self.chunk_steps, self.steps)
         parts: list[tuple[np.ndarray, ...]] = []
-        gate = background.background() if yielding else contextlib.nullcontext()
+        gate = (background.background(self._worker_owner) if yielding
+                else contextlib.nullcontext())
         try:
             with gate:
                 for first in range(start, stop, _SLICE_ROWS):

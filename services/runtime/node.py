@@ -54,6 +54,9 @@ _PROBE_SECONDS = 0.02
 # spread that cost evenly, where one put of 64 steps cost 5-20 ms at once and overran
 # (quickstart at 1 kHz: 8.6 % of steps overran at 64, 1.2 % at 8).
 _REALTIME_REPORT_EVERY = 8
+# A real-time start further than this from now (the orchestrator gives it 0.2 s ahead) says
+# the two hosts' wall clocks differ.
+_CLOCK_SKEW_LIMIT = 5.0
 # How long a participant waits, before closing its session, for the orchestrator to confirm
 # that its final report arrived (a completed run; one that was aborted)
 _DELIVERY_SECONDS = 10.0
@@ -82,6 +85,10 @@ def quiet_gc() -> Iterator[None]:
 
 class RunAborted(RuntimeFailure):
     """The orchestrator aborted the run, or vanished."""
+
+
+class ClockSkew(RuntimeFailure):
+    """This host's wall clock and the orchestrator's differ too much for real time."""
 
 
 class Hosted:
@@ -295,8 +302,16 @@ class Node:
             elif type(body) is messages.Pace:
                 if self.realtime and self.pacer is None:
                     exp = self.exp
-                    self.pacer = Pacer(monotonic_from_wall(body.start_us),
-                                       exp.dt / exp.realtime_factor)
+                    t0 = monotonic_from_wall(body.start_us)
+                    ahead = t0 - time.monotonic()
+                    if abs(ahead) > _CLOCK_SKEW_LIMIT:
+                        # the start is told on the orchestrator's wall clock: this host's
+                        # differs, and it would sleep (or race) that long unnoticed
+                        raise ClockSkew(
+                            f"the run's real-time start is {ahead:+.1f} s from now on this "
+                            f"host's clock ({socket.gethostname()}): its clock and the "
+                            "orchestrator's differ; synchronise them (NTP)")
+                    self.pacer = Pacer(t0, exp.dt / exp.realtime_factor)
             elif type(body) is messages.Abort:
                 raise RunAborted(body.reason)
             return
@@ -406,25 +421,25 @@ class Node:
         self.waiting_on = ""
 
     def _report(self, final: bool = False) -> None:
+        # Taken and sent under one lock: a status query's report (a Zenoh thread) and the
+        # step loop's must reach the orchestrator in the order they were taken, or the later
+        # lags would arrive first and the earlier be refused as out of order.
         with self.records_lock:
             done = self.last_done
             lags = self.pacer.take() if self.pacer is not None else None
-            batches = []
             for hosted in self.hosted:
                 self._encode_records(hosted)
                 records = hosted.ready
                 hosted.ready = []
-                batches.append((hosted, records))
-        for hosted, records in batches:
-            if lags is not None and lags[1]:
-                # before the StepDone of those steps, on the same route: the orchestrator has
-                # a step's lags by the time it knows the step done
-                self._send_up(hosted, messages.StepLags(participant=hosted.name, first=lags[0],
-                                                        lags=messages.array(lags[1])))
-            stats = self.stats(hosted) if final else {}
-            self._send_up(hosted, messages.StepDone(participant=hosted.name, k=done,
-                                                    final=final, records=tuple(records),
-                                                    stats=stats))
+                if lags is not None and lags[1]:
+                    # before the StepDone of those steps, on the same route: the orchestrator
+                    # has a step's lags by the time it knows the step done
+                    self._send_up(hosted, messages.StepLags(
+                        participant=hosted.name, first=lags[0], lags=messages.array(lags[1])))
+                stats = self.stats(hosted) if final else {}
+                self._send_up(hosted, messages.StepDone(participant=hosted.name, k=done,
+                                                        final=final, records=tuple(records),
+                                                        stats=stats))
 
     def _encode_records(self, hosted: Hosted) -> None:
         """Moves what the step loop appended into ``hosted.ready``, encoded; the caller holds

@@ -27,58 +27,85 @@ import numpy as np
 SWITCH_INTERVAL = 1e-4
 
 
+_handover_lock = threading.Lock()
+_handover_users = 0
+_handover_previous = 0.0
+
+
 @contextlib.contextmanager
 def prompt_gil_handover(seconds: float = SWITCH_INTERVAL) -> Iterator[None]:
-    """While stepping in real time, hand the GIL to a waiting thread within ``seconds``."""
-    previous = sys.getswitchinterval()
-    sys.setswitchinterval(seconds)
+    """While stepping in real time, hand the GIL to a waiting thread within ``seconds``.
+
+    Process-wide, so counted: with several runs in one process (a study's threads) the
+    interval is restored when the last of them ends."""
+    global _handover_users, _handover_previous
+    with _handover_lock:
+        if _handover_users == 0:
+            _handover_previous = sys.getswitchinterval()
+            sys.setswitchinterval(seconds)
+        _handover_users += 1
     try:
         yield
     finally:
-        sys.setswitchinterval(previous)
+        with _handover_lock:
+            _handover_users -= 1
+            if _handover_users == 0:
+                sys.setswitchinterval(_handover_previous)
 
 
 class BackgroundGate:
-    """When a process's background work (a trajectory's next chunk, computed ahead) may run.
+    """When a step loop's background work (a trajectory's next chunk, computed ahead) may run.
 
-    Open, except while a real-time step loop is stepping: it opens the gate while it sleeps
-    for the clock and closes it when the step starts, so the background thread uses the
-    slack and not the step's own time (on two cores, a CPU-bound thread beside the step loop
-    held the GIL through the OS's time slices: 60 s at 1 kHz fell up to 156 ms behind).
-    Only threads inside ``background()`` ever wait; any other caller of ``pause`` goes on.
+    Each thread that steps has its own gate, open except while it steps in real time: it
+    opens the gate while it sleeps for the clock and closes it when a step starts, so the
+    background thread uses the slack and not the step's own time (on two cores, a CPU-bound
+    thread beside the step loop held the GIL through the OS's time slices: 60 s at 1 kHz
+    fell up to 156 ms behind). A background thread waits at the gate of the thread that
+    started it (inside ``background(owner)``); any other caller of ``pause`` goes on, and
+    other runs in the same process are not held by this one's steps.
     """
 
     def __init__(self) -> None:
-        self._open = threading.Event()
-        self._open.set()
+        self._gates: dict[int, threading.Event] = {}
+        self._lock = threading.Lock()
         self._local = threading.local()
 
+    def _gate(self, owner: int) -> threading.Event:
+        with self._lock:
+            gate = self._gates.get(owner)
+            if gate is None:
+                gate = self._gates[owner] = threading.Event()
+                gate.set()
+            return gate
+
     @contextlib.contextmanager
-    def background(self) -> Iterator[None]:
-        """The calling thread's work is background work (``pause`` may hold it)."""
-        self._local.waits = True
+    def background(self, owner: int) -> Iterator[None]:
+        """The calling thread's work is background work of the thread ``owner``."""
+        self._local.owner = owner
         try:
             yield
         finally:
-            self._local.waits = False
+            self._local.owner = None
 
     def pause(self) -> None:
-        """A background thread's point to wait for the slack; a no-op on other threads."""
-        if getattr(self._local, "waits", False):
-            self._open.wait()
+        """A background thread's point to wait for its owner's slack; a no-op elsewhere."""
+        owner = getattr(self._local, "owner", None)
+        if owner is not None:
+            self._gate(owner).wait()
 
-    def open(self) -> None:
-        self._open.set()
+    def open(self, owner: int | None = None) -> None:
+        """The calling (stepping) thread's background work may run, or ``owner``'s."""
+        self._gate(threading.get_ident() if owner is None else owner).set()
 
     def close(self) -> None:
-        self._open.clear()
+        """The calling thread steps: its background work waits."""
+        self._gate(threading.get_ident()).clear()
 
-    @property
-    def is_open(self) -> bool:
-        return self._open.is_set()
+    def is_open(self, owner: int | None = None) -> bool:
+        return self._gate(threading.get_ident() if owner is None else owner).is_set()
 
 
-# the process's gate: one step loop per process
+# the process's gates: one per stepping thread
 background = BackgroundGate()
 
 
@@ -177,6 +204,10 @@ class LagBook:
         share over the settled steps."""
         out = dict(self.summary)
         values = self.step_lags[:self.settled]
+        timed = np.isfinite(values)
+        if not timed.all():  # steps whose lags never came (a refused batch): said, not guessed
+            out["steps_untimed"] = int(np.count_nonzero(~timed))
+            values = values[timed]
         if not values.size:
             out["steps_timed"] = 0
             return out

@@ -23,14 +23,15 @@ def gate_left_open():
     background.open()
 
 
-def test_only_background_threads_wait_at_a_closed_gate():
+def test_only_background_threads_wait_at_their_owners_closed_gate():
     gate = BackgroundGate()
     gate.close()
     gate.pause()  # the step loop's own thread (or any other) goes straight on
+    owner = threading.get_ident()
     reached = threading.Event()
 
     def work():
-        with gate.background():
+        with gate.background(owner):
             gate.pause()
             reached.set()
 
@@ -42,13 +43,43 @@ def test_only_background_threads_wait_at_a_closed_gate():
     worker.join(HANG)
 
 
+def test_another_threads_steps_do_not_hold_this_threads_background_work():
+    gate = BackgroundGate()
+    stepping = threading.Event()
+    done = threading.Event()
+
+    def other_run():  # a real-time run on another thread, in the middle of a step
+        gate.close()
+        stepping.set()
+        done.wait(HANG)
+        gate.open()
+
+    other = threading.Thread(target=other_run, daemon=True)
+    other.start()
+    assert stepping.wait(HANG)
+    owner = threading.get_ident()
+    reached = threading.Event()
+
+    def work():
+        with gate.background(owner):
+            gate.pause()  # this thread's gate is open, whatever the other run does
+            reached.set()
+
+    threading.Thread(target=work, daemon=True).start()
+    try:
+        assert reached.wait(HANG), "held at another run's gate"
+    finally:
+        done.set()
+        other.join(HANG)
+
+
 def test_a_thread_is_background_only_inside_the_block():
     gate = BackgroundGate()
-    with gate.background():
+    with gate.background(threading.get_ident()):
         pass
     gate.close()
     gate.pause()  # no longer background: does not wait
-    assert not gate.is_open
+    assert not gate.is_open()
 
 
 def circle(chunk_steps: int) -> TaskCircle:

@@ -48,14 +48,25 @@ def test_sleep_until_returns_at_once_for_a_deadline_already_past():
     assert calls == []
 
 
-def test_sleep_until_keeps_taking_in_messages_while_it_waits():
+def test_sleep_until_takes_in_messages_while_it_waits():
     calls = []
-    deadline = time.monotonic() + 0.05
-    sleep_until(deadline, lambda: calls.append(time.monotonic()), slice_s=0.005)
-    # no earlier than the deadline (however busy the machine, never before it)
+
+    class Taken(Exception):
+        pass
+
+    def on_wait():
+        calls.append(1)
+        raise Taken  # (an abort among the messages ends the wait at once)
+
+    with pytest.raises(Taken):
+        sleep_until(time.monotonic() + 600.0, on_wait)
+    assert calls == [1]
+
+
+def test_sleep_until_never_returns_before_the_deadline():
+    deadline = time.monotonic() + 0.02
+    sleep_until(deadline, lambda: None, slice_s=0.005)
     assert time.monotonic() >= deadline
-    assert calls, "on_wait never ran while waiting"
-    assert all(t < deadline for t in calls)
 
 
 def test_sleep_until_lets_on_wait_stop_the_wait_by_raising():
@@ -124,6 +135,18 @@ def test_a_step_later_than_max_lag_gives_the_reason_to_stop_naming_the_step():
     reason = book.settle(5)
     assert "step 3" in reason and "7.5 ms" in reason and "max_lag 5 ms" in reason
     assert book.distribution()["max_lag_s"] == pytest.approx(0.009)
+
+
+def test_steps_whose_lags_never_came_are_counted_apart_and_every_figure_is_finite():
+    book = LagBook(steps=10, period=0.001, realtime_factor=1.0, max_lag=None)
+    book.add(0, [0.0] * 4)
+    book.add(6, [0.002] * 4)  # steps 4 and 5 never reported
+    book.settle(9)
+    figures = book.distribution()
+    assert figures["steps_untimed"] == 2
+    assert figures["steps_timed"] == 8
+    assert all(math.isfinite(v) for v in figures.values())
+    assert figures["overruns"] == 4
 
 
 def test_no_step_timed_says_so():

@@ -88,6 +88,20 @@ def image() -> str:
     return IMAGE
 
 
+def in_process_in_image(image: str, runs: Path, *sets: str,
+                        experiment: str = "experiments/quickstart.toml") -> Path:
+    """The experiment run in one process inside the image: what a compose run's values must
+    equal bit for bit. Not this host's interpreter: the same code gives other last bits with
+    another build (the quickstart's IK did, between this host's Python 3.11.7 and the
+    image's Debian 3.11.2, with the same numpy, pinocchio and MuJoCo wheels)."""
+    _run(["docker", "run", "--rm", "--network", "none",
+          "-v", f"{ROOT / 'experiments'}:/opt/cosim/experiments:ro",
+          "-v", f"{runs}:/opt/cosim/runs", image, "run", experiment, "--in-process",
+          "--out", "runs/local", "-q", *(arg for kv in sets for arg in ("--set", kv))],
+         timeout=600)
+    return runs / "local"
+
+
 class Compose:
     """One compose project with its own name, run folder and a guaranteed `down`."""
 
@@ -133,10 +147,7 @@ def test_compose_with_mutual_tls_between_the_containers(image, tmp_path):
     assert "orchestrator listening on tls/0.0.0.0:7447" in proc.stdout + proc.stderr
     assert compose.summary()["status"] == "completed"
     assert not (runs / "compose" / "access").exists()
-    exp = load_experiment(ROOT / "experiments" / "quickstart.toml")
-    code, local, _ = execute(exp, tmp_path / "local", in_process=True, quiet=True)
-    assert code == 0
-    same_values(load_recording(runs / "compose"), load_recording(local.path))
+    same_values(load_recording(runs / "compose"), load_recording(in_process_in_image(image, runs)))
 
 
 def test_compose_quickstart_records_what_in_process_records(image, tmp_path):
@@ -154,10 +165,9 @@ def test_compose_quickstart_records_what_in_process_records(image, tmp_path):
     assert summary["execution"] == "external"
     hosts = {info["host"] for info in summary["participants"].values()}
     assert len(hosts) == 2, hosts  # two containers, two host names
-    exp = load_experiment(ROOT / "experiments" / "quickstart.toml")
-    code, local, local_summary = execute(exp, tmp_path / "local", in_process=True, quiet=True)
-    assert code == 0, local_summary["reason"]
-    same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
+    local = in_process_in_image(image, compose.runs)
+    same_values(load_recording(compose.runs / "compose"), load_recording(local))
+    local_summary = json.loads((local / "summary.json").read_text())
     print(f"compose up: {wall:.1f} s wall, {summary['steps_per_second']:,.0f} steps/s "
           f"(in-process {local_summary['steps_per_second']:,.0f} steps/s)", file=sys.stderr)
 
@@ -228,11 +238,9 @@ def test_tc_latency_shows_in_the_measured_round_trip(image, tmp_path):
         assert (controller["net_rtt_median_ms"]
                 >= plant["net_rtt_median_ms"] + TBF_MIN_EXTRA_MS)
     # Lock-step: the network changes the step rate, never the values.
-    exp = load_experiment(ROOT / "experiments" / "quickstart.toml",
-                          overrides=[f"duration={NETEM_STEPS_S}", "recording.plot=false"])
-    code, local, local_summary = execute(exp, tmp_path / "local", in_process=True, quiet=True)
-    assert code == 0, local_summary["reason"]
-    same_values(load_recording(compose.runs / "compose"), load_recording(local.path))
+    local = in_process_in_image(image, compose.runs, f"duration={NETEM_STEPS_S}",
+                                "recording.plot=false")
+    same_values(load_recording(compose.runs / "compose"), load_recording(local))
 
 
 def test_killed_controller_container_aborts_the_run(image, tmp_path):

@@ -62,9 +62,9 @@ _CONVERT_SLICE = 0.01
 BACKLOG_LIMIT = 100_000
 _STATUS_QUERY_PERIOD = 0.25
 # Real time: step 0 starts this long after the first grant is sent, so that every
-# participant has the Pace and the grant before its first step is due, and the first
-# reports' puts (which block for 5-7 ms while the links warm up) land before the clock
-# runs. 0.02 s let step 0 start 12-26 ms late; 0.2 s removed those start-up overruns.
+# participant has the Pace and the grant before its first step is due. 0.02 s let step 0
+# start 12-26 ms late. (The first reports' puts still stall 7-10 ms once the clock runs:
+# Zenoh builds its shared-memory pool at the first put of 3 KB or more; docs/lockstep.md.)
 _PACE_LEAD = 0.2
 _STATUS_QUERY_TIMEOUT = 0.5
 # Silence is blamed only after this many status queries in a row went unanswered, as well as
@@ -455,12 +455,7 @@ class Orchestrator:
         up = self.up_channel
         for _ in range(3):
             time.sleep(0.002)  # (the forwarding thread finishes a put it is in the middle of)
-            while True:
-                try:
-                    item = self.queue.get_nowait()
-                except queue.Empty:
-                    break
-                self._handle(item)
+            self._drain(0.0)
             while up is not None and (sample := up.try_recv()) is not None:
                 self._handle((_UP, sample.payload.to_bytes()))
 

@@ -12,13 +12,18 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections import deque
 from collections.abc import Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import BinaryIO
 
 import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
+# closed chunks that may wait for the packing thread before the writer waits for it: their
+# memory is bounded (a few chunks), and the caller never waits while packing keeps up
+_PACKING_AHEAD = 3
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -105,6 +110,9 @@ class McapWriter:
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._chunk = _OpenChunk()
+        # closed chunks being packed, oldest first; the thread is started at the first one
+        self._packing: deque[tuple[Future, _OpenChunk, int]] = deque()
+        self._packer: ThreadPoolExecutor | None = None
         self.message_count = 0
         self._start_time: int | None = None
         self._end_time = 0
@@ -151,6 +159,7 @@ class McapWriter:
         self._check_open()
         record = _record(OP_METADATA, _string(name) + _string_map(metadata))
         self._flush_chunk()  # metadata lives in the data section, outside chunks
+        self._write_all_packed()
         offset = self._position
         self._write(record)
         self._metadata_indexes.append(_record(
@@ -186,15 +195,37 @@ class McapWriter:
             self._flush_chunk()
 
     def _flush_chunk(self) -> None:
+        """Close the open chunk: it is checksummed and compressed on the packing thread, and
+        written (with its message indexes) once packed, always in the order of closing."""
         chunk = self._chunk
         if not chunk.records:
             return
         self._chunk = _OpenChunk()
         records = bytes(chunk.records)
+        if self._packer is None:
+            self._packer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cosim-mcap")
+        # zlib and zstd release the GIL on a buffer this size, so the packing runs beside the
+        # caller's next records, on another core (in-process runs: ~10 % of a step's time).
+        self._packing.append((self._packer.submit(self._pack, records), chunk, len(records)))
+        while len(self._packing) > _PACKING_AHEAD:
+            self._write_packed(self._packing.popleft())
+        while self._packing and self._packing[0][0].done():
+            self._write_packed(self._packing.popleft())
+
+    def _pack(self, records: bytes) -> tuple[int, bytes]:
         crc = zlib.crc32(records)
-        packed = self._compressor.compress(records) if self._compressor else records
+        return crc, self._compressor.compress(records) if self._compressor else records
+
+    def _write_all_packed(self) -> None:
+        """Wait for every closed chunk and write it: before anything else is written."""
+        while self._packing:
+            self._write_packed(self._packing.popleft())
+
+    def _write_packed(self, item: tuple[Future, _OpenChunk, int]) -> None:
+        future, chunk, size = item
+        crc, packed = future.result()
         chunk_start = self._position
-        content = (_CHUNK_FIXED.pack(chunk.start, chunk.end, len(records), crc)
+        content = (_CHUNK_FIXED.pack(chunk.start, chunk.end, size, crc)
                    + _string(self._compression) + _U64.pack(len(packed)))
         self._write(_RECORD.pack(OP_CHUNK, len(content) + len(packed)) + content)
         self._write(packed)
@@ -212,7 +243,7 @@ class McapWriter:
             OP_CHUNK_INDEX, _U64.pack(chunk.start) + _U64.pack(chunk.end)
             + _U64.pack(chunk_start) + _U64.pack(chunk_length)
             + _U32.pack(len(offsets)) + offsets + _U64.pack(self._position - index_start)
-            + _string(self._compression) + _U64.pack(len(packed)) + _U64.pack(len(records))))
+            + _string(self._compression) + _U64.pack(len(packed)) + _U64.pack(size)))
         if chunk.messages:
             self.message_count += chunk.messages
             self._start_time = (chunk.start if self._start_time is None
@@ -225,6 +256,11 @@ class McapWriter:
             return
         self._finished = True
         self._flush_chunk()
+        try:
+            self._write_all_packed()
+        finally:
+            if self._packer is not None:
+                self._packer.shutdown(wait=False)
         self._write(_record(OP_DATA_END, _U32.pack(self._crc)))
         summary_start = self._position
         counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in self._channel_counts.items())

@@ -181,6 +181,19 @@ class RecordingWriter:
         finally:
             self.count += count
 
+    def add_json_many(self, body_type: type, items: Iterable[tuple[str, int, bytes]]) -> None:
+        """Records already in their JSON form (``to_json_bytes`` of a ``body_type``)."""
+        channels, dt, add_message, count = self._channels, self.dt, self._writer.add_message, 0
+        try:
+            for channel, k, data in items:
+                cid = channels.get(channel)
+                if cid is None:
+                    cid = self._channel(channel, body_type)
+                add_message(cid, round(k * dt * 1e9), data, None, k & 0xFFFFFFFF)
+                count += 1
+        finally:
+            self.count += count
+
     def close(self) -> None:
         if self._closed:
             return

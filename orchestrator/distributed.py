@@ -63,8 +63,8 @@ BACKLOG_LIMIT = 100_000
 _STATUS_QUERY_PERIOD = 0.25
 # Real time: step 0 starts this long after the first grant is sent, so that every
 # participant has the Pace and the grant before its first step is due. 0.02 s let step 0
-# start 12-26 ms late. (The first reports' puts still stall 7-10 ms once the clock runs:
-# Zenoh builds its shared-memory pool at the first put of 3 KB or more; docs/lockstep.md.)
+# start 12-26 ms late. (Zenoh's one-off shared-memory set-up, 6-10 ms inside a put of 3 KB
+# or more, is paid in the participants' start-up puts: node.py, _warm_up_transport.)
 _PACE_LEAD = 0.2
 _STATUS_QUERY_TIMEOUT = 0.5
 # Silence is blamed only after this many status queries in a row went unanswered, as well as
@@ -783,6 +783,12 @@ class Orchestrator:
             self.up_channel = up
             threading.Thread(target=_forward_up, args=(up, put), name="cosim-up",
                              daemon=True).start()
+            if self.lagbook is not None:
+                # A real-time participant's start-up puts need a subscriber to be sent at all
+                # (node.py, _warm_up_transport); a ring of one keeps the last and is never
+                # read: no Python on a Zenoh thread, nothing that can fill up.
+                entities.append(session.declare_subscriber(
+                    self.keys.warmup_all, zenoh.handlers.RingChannel(1)))
             entities.append(session.liveliness().declare_subscriber(
                 self.keys.alive_all,
                 lambda s: put((_ALIVE, (str(s.key_expr).rsplit("/", 1)[-1],

@@ -13,8 +13,9 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import Any, Protocol
 
+from cosim.messages import NamedVector
 from cosim.orchestrator.config import Experiment
 from cosim.orchestrator.outcome import RunOutcome
 from cosim.services.registry import get_kind
@@ -26,7 +27,7 @@ from cosim.services.runtime.core import (
     phase_call,
     schedule,
 )
-from cosim.services.runtime.inputs import input_record
+from cosim.services.runtime.inputs import input_record, input_record_json
 from cosim.services.runtime.memory import peak_rss_mb
 from cosim.services.runtime.node import quiet_gc
 from cosim.services.runtime.pacing import (
@@ -46,6 +47,15 @@ _FLUSH_MASK = 4095
 _REALTIME_FLUSH_MASK = 31
 # Real time: every 64 steps the steps' lags are counted and max_lag judged.
 _LAG_MASK = 63
+
+
+class RecordSink(Protocol):
+    """Where an in-process run's records go as it runs (messages.recording.RecordingWriter)."""
+
+    def add_many(self, items: Iterable[Record]) -> None: ...
+
+    def add_json_many(self, body_type: type, items: Iterable[tuple[str, int, bytes]]) -> None:
+        ...
 
 
 class RecordingSinkFailed(Exception):
@@ -83,7 +93,7 @@ class InProcessRun:
 
     def __init__(self, exp: Experiment, records: list[Record],
                  progress: Callable[[int], None] | None = None,
-                 sink: Callable[[Iterable[Record]], None] | None = None) -> None:
+                 sink: RecordSink | None = None) -> None:
         self.exp = exp
         self.records = records
         self.seen: list[Seen] = []
@@ -109,8 +119,10 @@ class InProcessRun:
         del self.records[:len(records)]
         del self.seen[:len(seen)]
         try:
-            self.sink(records)
-            self.sink((channel, k, input_record(sample)) for channel, k, sample in seen)
+            self.sink.add_many(records)
+            # what each consumer saw, written straight to JSON (no NamedVector per record)
+            self.sink.add_json_many(NamedVector, ((channel, k, input_record_json(sample, k))
+                                                  for channel, k, sample in seen))
         except OSError as err:
             raise RecordingSinkFailed(err) from None
 

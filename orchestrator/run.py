@@ -416,7 +416,7 @@ def _in_process(exp: Experiment, recorder: RecordingWriter, progress: Progress,
                 folder: RunFolder, run_id: str) -> RunOutcome:
     records: list[tuple[str, int, Any]] = []
     # the recording streams to disk as the run goes: memory does not grow with its length
-    run = inprocess.InProcessRun(exp, records, progress, sink=recorder.add_many)
+    run = inprocess.InProcessRun(exp, records, progress, sink=recorder)
 
     def on_hang(run_: inprocess.InProcessRun, name: str, k: int, limit: float) -> None:
         # The main thread is stuck inside a participant: save everything up to the last

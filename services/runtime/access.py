@@ -157,9 +157,10 @@ def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
     a participant sends the orchestrator's session, which routes it) is what is allowed
     explicitly, per participant:
 
-    - put: its own data keys (``<base>/to/<consumer>/data/<itself>/<port>``) and its own
-      progress key (``<base>/ctl/up/<itself>``); no other key, so nobody else's outputs,
-      no grants, no aborts to anyone.
+    - put: its own data keys (``<base>/to/<consumer>/data/<itself>/<port>``), its own
+      progress key (``<base>/ctl/up/<itself>``) and its own start-up warm-up key
+      (``<base>/warmup/<itself>``, which the orchestrator takes in and drops); no other key,
+      so nobody else's outputs, no grants, no aborts to anyone.
     - declare_subscriber: its own inbox only (``<base>/to/<itself>/**``).
     - declare_queryable and reply: its own status and services.
     - query: the orchestrator's delivery question and its own lobby slot (its process's:
@@ -198,8 +199,8 @@ def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
 
     for name in produces:
         own = [
-            _rule(f"{name}-put", ["put"], [*produces[name], f"{base}/ctl/up/{name}"],
-                  "ingress"),
+            _rule(f"{name}-put", ["put"], [*produces[name], f"{base}/ctl/up/{name}",
+                                             f"{base}/warmup/{name}"], "ingress"),
             _rule(f"{name}-sub", ["declare_subscriber"], [f"{base}/to/{name}/**"], "ingress"),
             _rule(f"{name}-serve", ["declare_queryable", "reply"],
                   [f"{base}/status/{name}", f"{base}/svc/{name}/**"], "ingress"),

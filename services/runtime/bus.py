@@ -141,6 +141,7 @@ class Keys:
         self.up_all = f"{base}/ctl/up/*"
         self.alive_all = f"{base}/alive/*"
         self.status_all = f"{base}/status/*"
+        self.warmup_all = f"{base}/warmup/*"
 
     def inbox(self, consumer: str) -> str:
         """Everything addressed to one participant: its inputs' data and its control."""
@@ -168,6 +169,10 @@ class Keys:
 
     def status(self, participant: str) -> str:
         return f"{self.base}/status/{participant}"
+
+    def warmup(self, participant: str) -> str:
+        """Where a real-time participant's start-up puts go (node.py, _warm_up_transport)."""
+        return f"{self.base}/warmup/{participant}"
 
     @staticmethod
     def lobby(run_id: str, participant: str) -> str:

@@ -57,6 +57,14 @@ _REALTIME_REPORT_EVERY = 8
 # A real-time start further than this from now (the orchestrator gives it 0.2 s ahead) says
 # the two hosts' wall clocks differ.
 _CLOCK_SKEW_LIMIT = 5.0
+# Zenoh 1.x sends a put of 3 KB or more to a peer on the same host through shared memory and
+# builds that pool lazily: a put some 10 ms after the first such put spends 6-10 ms of CPU
+# in it, once (measured with zenoh alone, a client and a router). In real time that put was
+# a participant's second report, and every distributed run started 20-30 ms late. So a
+# real-time participant makes those puts during start-up: this many, this far apart.
+_WARM_UP_PUTS = 6
+_WARM_UP_GAP = 0.01
+_WARM_UP_BYTES = 4096
 # How long a participant waits, before closing its session, for the orchestrator to confirm
 # that its final report arrived (a completed run; one that was aborted)
 _DELIVERY_SECONDS = 10.0
@@ -404,6 +412,16 @@ class Node:
             if not self._drain():
                 time.sleep(0.002)  # start-up only: the inbox has no timed wait
 
+    def _warm_up_transport(self) -> None:
+        """Puts of report size to a key nobody reads, so that Zenoh's one-off set-up of its
+        shared-memory path is paid now and not in a report once the clock runs."""
+        key = self.keys.warmup(self.lead)
+        payload = bytes(_WARM_UP_BYTES)
+        self.phase = "warm-up"
+        for _ in range(_WARM_UP_PUTS):
+            self.session.put(key, payload)
+            time.sleep(_WARM_UP_GAP)
+
     def _hello(self, name: str, ready: bool) -> messages.Hello:
         return messages.Hello(participant=name, pid=os.getpid(), host=socket.gethostname(),
                               ready=ready, versions={"schema": str(messages.SCHEMA_VERSION)})
@@ -553,6 +571,8 @@ class Node:
                 hosted.member = Member(self.exp, hosted.name, hosted.participant, hosted.seen)
             self.current = self.lead
             self._declare()
+            if self.realtime:
+                self._warm_up_transport()
             for hosted in self.hosted:
                 self._send_up(hosted, self._hello(hosted.name, ready=False))
             self._handshake()

@@ -3,18 +3,28 @@
 from __future__ import annotations
 
 import json
+import threading
 from collections import deque
 
 import numpy as np
 import pytest
+import zenoh
 
 from cosim.messages.recording import load_recording
 from cosim.orchestrator.config import load_experiment
 from cosim.orchestrator.run import execute
 from cosim.services.registry import get_kind
+from cosim.services.runtime import bus
 from cosim.services.runtime.links import LinkFates, VisibleStep
 from cosim.services.runtime.participant import InputSample
-from tests.helpers import PATIENCE, arm_experiment, pid_alive, same_values
+from tests.helpers import (
+    PATIENCE,
+    LineWatcher,
+    arm_experiment,
+    finished,
+    pid_alive,
+    same_values,
+)
 
 
 def run(path, tmp_path, label, *, in_process=False, overrides=()):
@@ -138,6 +148,48 @@ def test_realtime_mode_paces_the_run_and_counts_overruns(tmp_path):
     assert realtime["steps_timed"] == 300
     assert realtime["overrun_fraction"] == realtime["overruns"] / 300
     assert realtime["lag_p50_ms"] <= realtime["lag_p99_ms"] <= realtime["lag_p999_ms"]
+
+
+def test_a_realtime_participant_warms_up_zenohs_shared_memory_before_its_hello(tmp_path, cli):
+    # Zenoh sets up its shared-memory path at a put over this size, once, at a cost of
+    # several ms (node.py, _WARM_UP_PUTS): a real-time participant pays it before the clock
+    # runs, with puts over that size before it first speaks to the orchestrator. An
+    # --insecure run lets a spectator session on the bus watch every put, in order.
+    threshold = json.loads(zenoh.Config().get_json(
+        "transport/shared_memory/transport_optimization/message_size_threshold"))
+    path = arm_experiment(tmp_path, steps=100, mode="realtime")
+    orch = cli.start("run", str(path), "--external", "--insecure", "--out",
+                     str(tmp_path / "run"))
+    watcher = LineWatcher(orch.stderr)
+    _, match = watcher.wait_for(r"run (\S+): orchestrator on (tcp/\S+)")
+    run_id, endpoint = match.group(1), match.group(2)
+    seen: list[tuple[str, int]] = []
+    lock = threading.Lock()
+
+    def heard(sample) -> None:
+        with lock:
+            seen.append((str(sample.key_expr), len(sample.payload.to_bytes())))
+
+    spectator = bus.open_session([], [endpoint])
+    try:
+        spectator.declare_subscriber(f"cosim/{run_id}/**", heard)
+        # (the spectator's subscription must be known before anyone puts)
+        served = []
+        for name in ("plant", "controller"):
+            served.append(cli.start("serve", name, "--experiment", str(path), "--connect",
+                                    endpoint, "--insecure"))
+        assert finished(orch) == 0, watcher.text()
+        for proc in served:
+            assert proc.wait(timeout=PATIENCE) == 0
+    finally:
+        spectator.close()
+    keys = bus.Keys(run_id)
+    for name in ("plant", "controller"):
+        mine = [(key, size) for key, size in seen if key in (keys.warmup(name), keys.up(name))]
+        first_up = [key for key, _ in mine].index(keys.up(name))
+        warm_ups = mine[:first_up]
+        assert len(warm_ups) >= 2, mine[:5]
+        assert all(key == keys.warmup(name) and size > threshold for key, size in warm_ups)
 
 
 def test_two_concurrent_runs_do_not_see_each_other(tmp_path, cli):

@@ -77,7 +77,7 @@ def test_a_participant_may_put_only_on_what_it_produces_and_hear_only_its_inbox(
                    "controller": [keys.data("plant", "controller", "command")]})
     assert acl["enabled"] and acl["default_permission"] == "deny"
     assert _allowed(acl, "c", "put") == {keys.data("plant", "controller", "command"),
-                                         keys.up("controller")}
+                                         keys.up("controller"), keys.warmup("controller")}
     assert _allowed(acl, "c", "declare_subscriber") == {keys.inbox("controller")}
     assert _allowed(acl, "p", "query") == {keys.delivered(), bus.Keys.lobby("r", "plant")}
     # the operator's credentials only ask; nobody may ask the admin space
@@ -106,7 +106,8 @@ def test_a_groups_user_holds_the_union_of_its_members_rules_and_nothing_else():
                   lobby={"plant": "actuated", "motor": "actuated"})
     assert [s["usernames"] for s in acl["subjects"]].count(["a"]) == 1
     assert _allowed(acl, "a", "put") == {keys.data("controller", "plant", "state"),
-                                         keys.up("plant"), keys.up("motor")}
+                                         keys.up("plant"), keys.up("motor"),
+                                         keys.warmup("plant"), keys.warmup("motor")}
     assert _allowed(acl, "a", "declare_subscriber") == {keys.inbox("plant"),
                                                         keys.inbox("motor")}
     assert bus.Keys.lobby("r", "actuated") in _allowed(acl, "a", "query")

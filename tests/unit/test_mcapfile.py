@@ -256,3 +256,15 @@ def test_chunks_without_message_indexes_are_counted_by_their_records():
         writer.add_message(channel, log_time=k, data=b"[%d]" % k, publish_time=k)
     writer.finish()
     assert count_checked_messages(io.BytesIO(stream.getvalue())) == 50
+
+
+def test_chunks_packed_on_the_packing_thread_make_the_file_packing_inline_makes(monkeypatch):
+    # Chunks are compressed on a thread while the caller goes on; waiting for every chunk at
+    # once (nothing may wait ahead) must give the very same bytes, chunks in closing order.
+    import cosim.messages.mcapfile as mcapfile
+
+    ahead = _our_file(chunk_size=300, messages=2000)
+    monkeypatch.setattr(mcapfile, "_PACKING_AHEAD", 0)
+    inline = _our_file(chunk_size=300, messages=2000)
+    assert ahead == inline
+    assert count_checked_messages(io.BytesIO(ahead)) == 2000 + 2000 - 2000 // 3

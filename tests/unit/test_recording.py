@@ -220,3 +220,36 @@ def test_a_recording_without_a_summary_is_one_window(tmp_path):
         writer.finish()
     (window,) = read_windows(path)
     assert window["x"].k.tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("sample", [
+    dict(source_step=-1, age=None),                     # nothing visible yet: age NaN -> null
+    dict(source_step=0, age=0),
+    dict(source_step=123_456_789, age=3, rejected="bad frame"),
+    dict(source_step=2**53 + 2, age=2**40),             # steps past float64's integers
+])
+def test_input_record_json_is_the_json_writers_bytes_of_input_record(sample):
+    from cosim.services.runtime.inputs import input_record, input_record_json
+    from cosim.services.runtime.participant import InputSample
+
+    seen = InputSample(value=None, **sample)
+    for k in (0, 7, 2**31 + 5):
+        assert input_record_json(seen, k) == messages.to_json_bytes(input_record(seen), k)
+
+
+def test_records_added_as_json_read_back_as_the_same_channel(tmp_path):
+    from cosim.services.runtime.inputs import input_record, input_record_json
+    from cosim.services.runtime.participant import InputSample
+
+    samples = [InputSample(value=None, source_step=k - 1, age=1 if k else None)
+               for k in range(5)]
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    writer = RecordingWriter(a, dt=0.001)
+    writer.add_many(("c.in.state", k, input_record(s)) for k, s in enumerate(samples))
+    writer.close()
+    writer = RecordingWriter(b, dt=0.001)
+    writer.add_json_many(messages.NamedVector, (("c.in.state", k, input_record_json(s, k))
+                                                for k, s in enumerate(samples)))
+    writer.close()
+    assert writer.count == 5
+    assert a.read_bytes() == b.read_bytes()

@@ -166,7 +166,8 @@ class StepLags:
 @dataclass(frozen=True, slots=True)
 class Pace:
     """Orchestrator -> participants, real time: step k starts at ``start_us`` / 1e6 + k * dt /
-    realtime_factor on the wall clock (Unix time, microseconds); sent before every Grant."""
+    realtime_factor on the wall clock (Unix time, microseconds); sent before the Grants until
+    every participant has stepped, and before every re-sent Grant."""
 
     start_us: int = wire(Int(minimum=0))
 

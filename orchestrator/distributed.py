@@ -651,10 +651,13 @@ class Orchestrator:
             turn_at = now
             target = self._grant_target()
             # Re-sent now and then: a grant lost before a subscriber was known is repaired.
-            if target > self.grant or now - last_grant_sent > 0.2:
+            repair = now - last_grant_sent > 0.2
+            if target > self.grant or repair:
                 self.grant = max(self.grant, target)
-                if self.pace is not None:
-                    self._send(down, self.pace)  # the same start every time
+                if self.pace is not None and (repair or self.min_done < 0):
+                    # The same start every time, until everyone has stepped, then only with
+                    # the repairs: not one message more per grant per process.
+                    self._send(down, self.pace)
                 self._send(down, messages.Grant(until=self.grant))
                 last_grant_sent = now
             self._drain(0.05)

@@ -128,7 +128,8 @@ class InProcessRun:
 
     @property
     def current(self) -> tuple[str, int]:
-        """(participant, step) being stepped, ("", -1) before the first step."""
+        """(participant, step) being stepped: ("", -1) before the first step, ("", k) while
+        a real-time step k waits for its start."""
         return self.current_name, self.k
 
     def recorded(self, upto: int | None = None) -> Iterator[Record]:
@@ -166,6 +167,9 @@ class InProcessRun:
             for k in range(exp.steps):
                 self.k = k
                 if pacer is not None:
+                    # nobody's code runs while the step waits for its start on the clock, so
+                    # the watchdog does not count that time against anyone
+                    self.current_name = ""
                     background.open()  # the slack is the background work's
                     sleep_until(pacer.start_of(k))
                     background.close()
@@ -271,7 +275,10 @@ class _Watchdog:
         since = time.monotonic()
         while not self._stop.wait(min(0.05, self.deadline / 4)):
             now = (self.run.current, self.run.last_completed)
-            if now != last:
+            if now != last or not now[0][0]:
+                # progress, or no participant's code running: before the first step, or a
+                # real-time step waiting for its start (a step period may be longer than
+                # step_compute_limit)
                 last, since = now, time.monotonic()
                 continue
             if time.monotonic() - since > self.deadline:

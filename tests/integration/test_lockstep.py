@@ -150,6 +150,17 @@ def test_realtime_mode_paces_the_run_and_counts_overruns(tmp_path):
     assert realtime["lag_p50_ms"] <= realtime["lag_p99_ms"] <= realtime["lag_p999_ms"]
 
 
+def test_a_realtime_step_period_longer_than_step_compute_limit_is_not_a_hang(tmp_path, cli):
+    # 8 s between step starts, 3 s allowed per step's own code: the in-process watchdog
+    # must not count the wait for the clock (it did, and ended the run as hung).
+    path = arm_experiment(tmp_path, steps=2, mode="realtime", compute_limit=3.0)
+    result = cli.run("run", str(path), "--in-process", "--out", str(tmp_path / "run"), "-q",
+                     "--set", "realtime_factor=0.000125")
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["steps_completed"] == 2 and summary["realtime"]["steps_timed"] == 2
+
+
 def test_a_realtime_participant_warms_up_zenohs_shared_memory_before_its_hello(tmp_path, cli):
     # Zenoh sets up its shared-memory path at a put over this size, once, at a cost of
     # several ms (node.py, _WARM_UP_PUTS): a real-time participant pays it before the clock

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -168,28 +168,24 @@ class RecordingWriter:
         self.add_many(((channel, k, body),))
 
     def add_many(self, items: Iterable[tuple[str, int, Any]]) -> None:
-        # the one loop every record of a run goes through
-        channels, dt, add_message = self._channels, self.dt, self._writer.add_message
-        to_json, count = messages.to_json_bytes, 0
+        self._add(items, messages.to_json_bytes, None)
+
+    def add_json_many(self, body_type: type, items: Iterable[tuple[str, int, bytes]]) -> None:
+        """Records already in their JSON form (``to_json_bytes`` of a ``body_type``)."""
+        self._add(items, None, body_type)
+
+    def _add(self, items: Iterable[tuple[str, int, Any]],
+             to_json: Callable[[Any, int], bytes] | None, body_type: type | None) -> None:
+        # the one loop every record of a run goes through: bodies turned into JSON here
+        # (``to_json``), or JSON already (``body_type`` names the channel's schema)
+        channels, dt, add_message, count = self._channels, self.dt, self._writer.add_message, 0
         try:
             for channel, k, body in items:
                 cid = channels.get(channel)
                 if cid is None:
-                    cid = self._channel(channel, type(body))
-                add_message(cid, round(k * dt * 1e9), to_json(body, k), None, k & 0xFFFFFFFF)
-                count += 1
-        finally:
-            self.count += count
-
-    def add_json_many(self, body_type: type, items: Iterable[tuple[str, int, bytes]]) -> None:
-        """Records already in their JSON form (``to_json_bytes`` of a ``body_type``)."""
-        channels, dt, add_message, count = self._channels, self.dt, self._writer.add_message, 0
-        try:
-            for channel, k, data in items:
-                cid = channels.get(channel)
-                if cid is None:
-                    cid = self._channel(channel, body_type)
-                add_message(cid, round(k * dt * 1e9), data, None, k & 0xFFFFFFFF)
+                    cid = self._channel(channel, body_type or type(body))
+                add_message(cid, round(k * dt * 1e9), body if to_json is None
+                            else to_json(body, k), None, k & 0xFFFFFFFF)
                 count += 1
         finally:
             self.count += count

@@ -632,7 +632,6 @@ class Orchestrator:
         for peer in self.peers.values():
             peer.skip(seconds)
 
-
     # -- the run ----------------------------------------------------------------------
     def _step_loop(self, session: zenoh.Session, down: list[zenoh.Publisher]) -> None:
         exp = self.exp
@@ -854,10 +853,9 @@ class Orchestrator:
         outcome.finished_at = time.time()
         outcome.rejected = dict(self.rejected)
         if self.lagbook is not None:
-            late = self.lagbook.settle(self._lags_done())
-            if late and outcome.status == "completed":
-                # the last steps broke max_lag: the run failed, though every step was done
-                outcome.status, outcome.reason, outcome.aborted_at = "aborted", late, time.time()
+            # Whatever came after the step loop's last turn (a run that ended early) is counted;
+            # a completed run's lags were all judged there, each before its final report.
+            self.lagbook.settle(self._lags_done())
             outcome.realtime = self.lagbook.distribution()
         for name, peer in self.peers.items():
             info: dict[str, Any] = {"kind": self.exp.participants[name].kind, "pid": peer.pid,

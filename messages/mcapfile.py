@@ -208,9 +208,9 @@ class McapWriter:
         # caller's next records, on another core (in-process runs: ~10 % of a step's time).
         self._packing.append((self._packer.submit(self._pack, records), chunk, len(records)))
         while len(self._packing) > _PACKING_AHEAD:
-            self._write_packed(self._packing.popleft())
+            self._write_oldest_packed()
         while self._packing and self._packing[0][0].done():
-            self._write_packed(self._packing.popleft())
+            self._write_oldest_packed()
 
     def _pack(self, records: bytes) -> tuple[int, bytes]:
         crc = zlib.crc32(records)
@@ -219,30 +219,37 @@ class McapWriter:
     def _write_all_packed(self) -> None:
         """Wait for every closed chunk and write it: before anything else is written."""
         while self._packing:
-            self._write_packed(self._packing.popleft())
+            self._write_oldest_packed()
 
-    def _write_packed(self, item: tuple[Future, _OpenChunk, int]) -> None:
-        future, chunk, size = item
+    def _write_oldest_packed(self) -> None:
+        """Write the oldest closed chunk once packed. It leaves the queue only as it is
+        written: a wait cut short (Ctrl-C in ``result``) loses nothing, and a later call
+        writes it."""
+        future, chunk, size = self._packing[0]
         crc, packed = future.result()
         chunk_start = self._position
         content = (_CHUNK_FIXED.pack(chunk.start, chunk.end, size, crc)
                    + _string(self._compression) + _U64.pack(len(packed)))
-        self._write(_RECORD.pack(OP_CHUNK, len(content) + len(packed)) + content)
-        self._write(packed)
-        chunk_length = self._position - chunk_start
-        index_offsets = []
-        index_start = self._position
+        head = _RECORD.pack(OP_CHUNK, len(content) + len(packed)) + content
+        chunk_length = len(head) + len(packed)
+        index_start = chunk_start + chunk_length
+        indexes, index_offsets = [], []
         for channel_id, pairs in chunk.index.items():
-            index_offsets.append(_U16.pack(channel_id) + _U64.pack(self._position))
+            index_offsets.append(_U16.pack(channel_id)
+                                 + _U64.pack(index_start + sum(map(len, indexes))))
             entries = struct.pack(f"<{len(pairs)}Q", *pairs)
-            self._write(_record(OP_MESSAGE_INDEX, _U16.pack(channel_id)
-                                + _U32.pack(len(entries)) + entries))
+            indexes.append(_record(OP_MESSAGE_INDEX, _U16.pack(channel_id)
+                                   + _U32.pack(len(entries)) + entries))
+        indexes_bytes = b"".join(indexes)
+        self._packing.popleft()
+        self._write(b"".join((head, packed, indexes_bytes)))
+        for channel_id, pairs in chunk.index.items():
             self._channel_counts[channel_id] += len(pairs) // 2
         offsets = b"".join(index_offsets)
         self._chunk_indexes.append(_record(
             OP_CHUNK_INDEX, _U64.pack(chunk.start) + _U64.pack(chunk.end)
             + _U64.pack(chunk_start) + _U64.pack(chunk_length)
-            + _U32.pack(len(offsets)) + offsets + _U64.pack(self._position - index_start)
+            + _U32.pack(len(offsets)) + offsets + _U64.pack(len(indexes_bytes))
             + _string(self._compression) + _U64.pack(len(packed)) + _U64.pack(size)))
         if chunk.messages:
             self.message_count += chunk.messages
@@ -254,13 +261,13 @@ class McapWriter:
         """Write the last chunk, the summary and the footer; the stream is left open."""
         if self._finished:
             return
-        self._finished = True
         self._flush_chunk()
         try:
-            self._write_all_packed()
+            self._write_all_packed()  # (finished only once done: a wait may be cut short)
         finally:
             if self._packer is not None:
-                self._packer.shutdown(wait=False)
+                self._packer.shutdown(wait=False)  # what it was given still completes
+        self._finished = True
         self._write(_record(OP_DATA_END, _U32.pack(self._crc)))
         summary_start = self._position
         counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in self._channel_counts.items())

@@ -268,3 +268,37 @@ def test_chunks_packed_on_the_packing_thread_make_the_file_packing_inline_makes(
     inline = _our_file(chunk_size=300, messages=2000)
     assert ahead == inline
     assert count_checked_messages(io.BytesIO(ahead)) == 2000 + 2000 - 2000 // 3
+
+
+def test_a_wait_for_a_packed_chunk_cut_short_by_ctrl_c_loses_no_chunk(monkeypatch):
+    # Ctrl-C lands where the writer waits for the packing thread: the chunk stays queued and
+    # the next call writes it (it had been taken off the queue first, and was lost).
+    import cosim.messages.mcapfile as mcapfile
+
+    class CutShortOnce:
+        def __init__(self, inner) -> None:
+            self.inner, self.cut = inner, False
+
+        def done(self) -> bool:
+            return False
+
+        def result(self):
+            if not self.cut:
+                self.cut = True
+                raise KeyboardInterrupt
+            return self.inner.result()
+
+    monkeypatch.setattr(mcapfile, "_PACKING_AHEAD", 1000)  # every closed chunk stays queued
+    stream = io.BytesIO()
+    writer = McapWriter(stream, chunk_size=300)
+    channel = writer.register_channel("p", "json", writer.register_schema("s", "jsonschema",
+                                                                         b"{}"))
+    for k in range(500):
+        writer.add_message(channel, k, b'{"k":%d}' % k, sequence=k)
+    future, chunk, size = writer._packing[0]
+    writer._packing[0] = (CutShortOnce(future), chunk, size)
+    with pytest.raises(KeyboardInterrupt):
+        writer.finish()
+    writer.finish()
+    assert count_checked_messages(io.BytesIO(stream.getvalue())) == 500
+    assert [m[1] for m in _reference_messages(stream.getvalue())] == list(range(500))

@@ -8,6 +8,7 @@ stepping phase only (start-up, process launch and writing the run folder exclude
 from __future__ import annotations
 
 import logging
+import subprocess
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -71,14 +72,29 @@ def _experiment(steps: int, mode: str = "lockstep", delay: int = 0, base: Path |
     return load_experiment_text(text, base_dir=base, source=str(path))
 
 
-def _run(exp, out: Path, *, in_process: bool, secure: bool = True) -> float:
+def _run(exp, out: Path, *, in_process: bool, secure: bool = True,
+         mesh_tls: Path | None = None) -> float:
     # A fresh folder per round: a run never writes into a folder holding an earlier run.
     out = Path(tempfile.mkdtemp(prefix=f"{out.name}-", dir=out.parent))
     code, _folder, summary = execute(exp, out, in_process=in_process, quiet=True,
-                                     secure=secure)
+                                     secure=secure, tls=mesh_tls, mesh=mesh_tls is not None)
     if code != 0:
         raise RuntimeError(f"benchmark run failed: {summary['reason']}")
     return float(summary["steps_per_second"])
+
+
+def make_test_certificates(folder: Path, names: list[str]) -> str | None:
+    """A test CA and a certificate for each of ``names`` in ``folder`` (for the mesh rows);
+    None, or why they could not be made."""
+    script = Path(__file__).resolve().parents[1] / "docker" / "make-test-ca.sh"
+    if not script.is_file():
+        return f"{script} is not there (run the bench from a checkout)"
+    try:
+        made = subprocess.run(["bash", str(script), str(folder), *names],
+                              capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return f"{script} failed: {err}"
+    return None if made.returncode == 0 else f"{script} failed: {made.stderr.strip()}"
 
 
 def joint_state_payload() -> bytes:
@@ -103,6 +119,12 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
     not_measured: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         base = Path(tmp)
+        tls = base / "tls"
+        why = make_test_certificates(tls, ["plant", "controller"])
+        if why is not None:
+            for name in ("distributed_mesh", "distributed_mesh_delay1"):
+                not_measured[name] = why
+            log.warning("mesh rows not measured: %s", why)
         in_process_steps = max(steps * 10, 20000)
         configs = {
             "in_process": (lambda: _run(_experiment(in_process_steps, base=base),
@@ -116,6 +138,12 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
                                                   secure=False)),
             "distributed_delay1": (lambda: _run(_experiment(steps, delay=1, base=base),
                                                 base / "dist-d1", in_process=False)),
+            # the secured mesh: TLS links straight between the participants (--mesh)
+            "distributed_mesh": (lambda: _run(_experiment(steps, base=base), base / "mesh",
+                                              in_process=False, mesh_tls=tls)),
+            "distributed_mesh_delay1": (lambda: _run(_experiment(steps, delay=1, base=base),
+                                                     base / "mesh-d1", in_process=False,
+                                                     mesh_tls=tls)),
             "strict": (lambda: _run(_experiment(steps, mode="strict", base=base),
                                     base / "strict", in_process=False)),
             "zenoh_roundtrip": lambda: baselines.zenoh_roundtrip(steps, payload),
@@ -147,11 +175,19 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
         "strict_over_distributed": result["strict"] / result["distributed"],
         "secure_over_insecure": result["distributed"] / result["distributed_insecure"],
     }
+    if result["distributed_mesh"] is not None:
+        ratios["mesh_over_zenoh_roundtrip"] = (result["distributed_mesh"]
+                                               / result["zenoh_roundtrip"])
+        ratios["mesh_over_star"] = result["distributed_mesh"] / result["distributed"]
+        ratios["mesh_delay1_over_zenoh_roundtrip"] = (result["distributed_mesh_delay1"]
+                                                      / result["zenoh_roundtrip"])
     if result["helics"] is not None:
         ratios["distributed_over_helics"] = result["distributed"] / result["helics"]
     result["ratios"] = ratios
     result["targets"] = {
         "distributed_over_zenoh_roundtrip": ">= 0.8",
+        "mesh_over_zenoh_roundtrip": ">= 0.8",
+        "mesh_delay1_over_zenoh_roundtrip": "> 1",
         "in_process": ">= 50000 steps/s",
         "delay1_over_delay0": "> 1",
     }
@@ -163,6 +199,8 @@ ROWS = {
     "distributed": "distributed (lock-step, d=0)",
     "distributed_insecure": "distributed, --insecure (d=0)",
     "distributed_delay1": "distributed (lock-step, d=1)",
+    "distributed_mesh": "distributed, --tls --mesh (d=0)",
+    "distributed_mesh_delay1": "distributed, --tls --mesh (d=1)",
     "strict": "distributed (strict barrier)",
     "zenoh_roundtrip": "raw zenoh round trip",
     "helics": "HELICS (broker + 2 federates)",

@@ -9,8 +9,9 @@ links into the relays carry one step of delay (the links into the hub none), so 
 participant can work on its step while its source works on the next.
 
 Every configuration runs in-process, distributed (one process per participant, Zenoh on
-loopback) and in HELICS, interleaved in one sitting; steps per second are over the
-stepping phase only. The ratios are what carry over to another machine.
+loopback; the secured star, and the secured mesh of ``--tls --mesh``) and in HELICS,
+interleaved in one sitting; steps per second are over the stepping phase only. The ratios
+are what carry over to another machine.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks import baselines, relay
-from benchmarks.lockstep import HELICS_INSTALL, joint_state_payload
+from benchmarks.lockstep import HELICS_INSTALL, joint_state_payload, make_test_certificates
 from cosim.orchestrator.config import load_experiment_text
 from cosim.orchestrator.run import execute
 
@@ -33,7 +34,7 @@ log = logging.getLogger("cosim.bench")
 SHAPES = ("chain", "star")
 DELAYS = (0, 1)
 SIZES = (2, 4, 8, 16)
-ENGINES = ("in_process", "distributed", "helics")
+ENGINES = ("in_process", "distributed", "mesh", "helics")
 # In-process steps are far cheaper: run more of them so the figure is not start-up noise.
 IN_PROCESS_FACTOR = 10
 
@@ -73,14 +74,16 @@ def checkout_on_pythonpath() -> Iterator[None]:
 
 
 def _cosim_rate(base: Path, shape: str, n: int, delay: int, steps: int,
-                in_process: bool) -> float:
+                in_process: bool, mesh_tls: Path | None = None) -> float:
     text = experiment_text(shape, n, delay, steps)
-    label = f"{shape}-{n}-d{delay}-{'inproc' if in_process else 'dist'}"
+    engine = "inproc" if in_process else ("mesh" if mesh_tls else "dist")
+    label = f"{shape}-{n}-d{delay}-{engine}"
     path = base / f"{label}.toml"  # participant processes read the file too
     path.write_text(text)
     exp = load_experiment_text(text, base_dir=base, source=str(path))
     out = Path(tempfile.mkdtemp(prefix=f"{label}-", dir=base))
-    code, _folder, summary = execute(exp, out / "run", in_process=in_process, quiet=True)
+    code, _folder, summary = execute(exp, out / "run", in_process=in_process, quiet=True,
+                                     tls=mesh_tls, mesh=mesh_tls is not None)
     if code != 0:
         raise RuntimeError(f"bench run {label} failed: {summary['reason']}")
     return float(summary["steps_per_second"])
@@ -111,6 +114,12 @@ def bench_scale(sizes: Sequence[int] = SIZES, steps: int = 300,
     with tempfile.TemporaryDirectory(prefix="cosim-bench-scale-") as tmp, \
             checkout_on_pythonpath():
         base = Path(tmp)
+        tls = base / "tls"
+        names = ["hub", *(f"r{i}" for i in range(1, max(sizes)))]
+        why = make_test_certificates(tls, names)
+        if why is not None:
+            not_measured["mesh"] = why
+            log.warning("mesh rows not measured: %s", why)
         for _ in range(rounds):
             for shape, delay, n in configs:
                 key = f"{shape}/d{delay}/{n}"
@@ -118,6 +127,9 @@ def bench_scale(sizes: Sequence[int] = SIZES, steps: int = 300,
                     base, shape, n, delay, steps * IN_PROCESS_FACTOR, in_process=True))
                 samples.setdefault(f"distributed/{key}", []).append(_cosim_rate(
                     base, shape, n, delay, steps, in_process=False))
+                if "mesh" not in not_measured:
+                    samples.setdefault(f"mesh/{key}", []).append(_cosim_rate(
+                        base, shape, n, delay, steps, in_process=False, mesh_tls=tls))
                 if "helics" in not_measured:
                     continue
                 try:
@@ -137,6 +149,8 @@ def bench_scale(sizes: Sequence[int] = SIZES, steps: int = 300,
         row["distributed_over_helics"] = (row["distributed"] / row["helics"]
                                           if row["helics"] else None)
         row["in_process_over_distributed"] = row["in_process"] / row["distributed"]
+        row["mesh_over_distributed"] = (row["mesh"] / row["distributed"]
+                                        if row["mesh"] else None)
         rows.append(row)
     return {"steps": steps, "in_process_steps": steps * IN_PROCESS_FACTOR, "rounds": rounds,
             "sizes": list(sizes), "rows": rows, "samples": samples,
@@ -157,12 +171,15 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [f"scale benchmark: relay participants, {result['steps']} steps distributed and "
              f"HELICS, {result['in_process_steps']} in-process, best of {result['rounds']}",
              f"{'shape':6s} {'delay':>5s} {'N':>3s} {'in-process':>10s} {'distributed':>11s} "
-             f"{'HELICS':>10s} {'dist/HELICS':>11s} {'inproc/dist':>11s}   steps/s"]
+             f"{'mesh':>10s} {'HELICS':>10s} {'dist/HELICS':>11s} {'inproc/dist':>11s} "
+             f"{'mesh/dist':>9s}   steps/s (distributed: the secured star; mesh: --tls --mesh)"]
     for row in result["rows"]:
         lines.append(f"{row['shape']:6s} {row['delay']:5d} {row['n']:3d} "
                      f"{_figure(row['in_process'])} {_figure(row['distributed'], 11)} "
+                     f"{_figure(row['mesh'])} "
                      f"{_figure(row['helics'])} {_ratio(row['distributed_over_helics']):>11s} "
-                     f"{_ratio(row['in_process_over_distributed']):>11s}")
+                     f"{_ratio(row['in_process_over_distributed']):>11s} "
+                     f"{_ratio(row['mesh_over_distributed']):>9s}")
     for name, reason in result["not_measured"].items():
         lines.append(f"{name}: not measured: {reason}")
     return "\n".join(lines)

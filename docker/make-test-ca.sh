@@ -3,8 +3,10 @@
 #   docker/make-test-ca.sh DIR NAME...      e.g. docker/make-test-ca.sh tls plant controller
 # writes DIR/ca.pem (+ DIR/ca-key.pem), DIR/orchestrator/{cert,key}.pem (a server and client
 # certificate for the hosts localhost, 127.0.0.1, orchestrator and $TLS_HOSTS, comma
-# separated) and DIR/NAME/{cert,key}.pem for each participant NAME (a client certificate
-# whose common name is NAME: the orchestrator's access rules match it). Keys are P-256, the
+# separated) and DIR/NAME/{cert,key}.pem for each participant NAME (whose common name is
+# NAME: the access rules match it; a client and server certificate for the hosts localhost,
+# 127.0.0.1, NAME and $TLS_HOSTS, since in a mesh, `--mesh`, each participant also accepts
+# its peers' connections). Keys are P-256, the
 # certificates last $TLS_DAYS days (default 30). For tests and trials: in production use
 # your own CA and keep its key off the hosts. Copy to each host only its own NAME/ folder
 # and ca.pem (never ca-key.pem).
@@ -43,26 +45,25 @@ sign() {
     -out "$dir/$1/cert.pem" 2>/dev/null
 }
 
-sans="DNS:localhost,IP:127.0.0.1,DNS:orchestrator"
+extra_sans=""
 IFS=, read -ra extra <<< "${TLS_HOSTS:-}"
 for host in "${extra[@]}"; do
   [ -z "$host" ] && continue
-  if [[ $host =~ ^[0-9.]+$ ]]; then sans="$sans,IP:$host"; else sans="$sans,DNS:$host"; fi
+  if [[ $host =~ ^[0-9.]+$ ]]; then extra_sans="$extra_sans,IP:$host"; else extra_sans="$extra_sans,DNS:$host"; fi
 done
-cat > "$tmp/server.ext" <<EXT
+# ext NAME: the extensions of NAME's certificate (server and client, its hosts)
+ext() {
+  cat > "$tmp/$1.ext" <<EXT
 basicConstraints=CA:FALSE
 keyUsage=critical,digitalSignature
 extendedKeyUsage=serverAuth,clientAuth
-subjectAltName=$sans
+subjectAltName=DNS:localhost,IP:127.0.0.1,DNS:$1$extra_sans
 EXT
-cat > "$tmp/client.ext" <<EXT
-basicConstraints=CA:FALSE
-keyUsage=critical,digitalSignature
-extendedKeyUsage=clientAuth
-EXT
-sign orchestrator orchestrator "$tmp/server.ext"
-for name in "$@"; do
-  sign "$name" "$name" "$tmp/client.ext"
+}
+sans="DNS:localhost,IP:127.0.0.1,DNS:orchestrator$extra_sans"
+for name in orchestrator "$@"; do
+  ext "$name"
+  sign "$name" "$name" "$tmp/$name.ext"
 done
 chmod 644 "$dir/ca.pem" "$dir"/*/cert.pem
 echo "test CA and certificates in $dir: ca.pem, orchestrator/ ($sans)${*:+, }$*" >&2

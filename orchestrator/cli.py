@@ -44,6 +44,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print("error: --tls and --insecure exclude each other (TLS comes with the run's "
               "credentials)", file=sys.stderr)
         return 2
+    if args.mesh and not args.tls:
+        print("error: --mesh needs --tls DIR: in a mesh every process is known by its "
+              "certificate (docs/security.md)", file=sys.stderr)
+        return 2
+    if args.mesh and args.in_process:
+        print("error: --mesh is for participants in their own processes; --in-process has "
+              "no bus", file=sys.stderr)
+        return 2
     for warning in exp.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     try:
@@ -51,6 +59,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             exp, Path(args.out) if args.out else None, in_process=args.in_process,
             external=args.external, listen=args.listen, quiet=args.quiet, force=args.force,
             secure=not args.insecure, tls=Path(args.tls) if args.tls else None,
+            mesh=args.mesh,
         )
     except RunFolderError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -118,7 +127,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                  listen=args.listen, run_id=args.run_id, timeout=args.timeout,
                  credentials=Path(args.credentials) if args.credentials else None,
                  tls=Path(args.tls) if args.tls else None, insecure=args.insecure,
-                 quiet=args.quiet)
+                 mesh=args.mesh, quiet=args.quiet)
     _FINISHED.append(True)
     return code
 
@@ -707,6 +716,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="no credentials, no access control, peer-to-peer links (for "
                      "debugging only: anyone who reaches the endpoint can join or forge; "
                      "docs/security.md)")
+    run.add_argument("--mesh", action="store_true",
+                     help="with --tls: participants link directly to each other (every "
+                     "process listens, every link is mutual TLS, every process enforces "
+                     "its own access rules) instead of through the orchestrator; faster "
+                     "(docs/security.md)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     run.set_defaults(func=_cmd_run)
 
@@ -719,7 +733,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "tcp/127.0.0.1:7447")
     serve.add_argument("--listen", default="tcp/127.0.0.1:0",
                        help="endpoint this participant listens on for its peers (--insecure "
-                       "only: a secured participant accepts no connection)")
+                       "and --mesh only: a participant of a secured star accepts no "
+                       "connection; with --mesh it is served over tls/ and the host must "
+                       "be in the certificate)")
     serve.add_argument("--credentials", metavar="FILE",
                        help="the run's credentials for this participant (the orchestrator "
                        "writes RUN_FOLDER/access/NAME.json and prints its path; default "
@@ -729,6 +745,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "NAME/key.pem)")
     serve.add_argument("--insecure", action="store_true",
                        help="join a run started with --insecure (no credentials)")
+    serve.add_argument("--mesh", action="store_true",
+                       help="join a run started with --tls DIR --mesh (needs --tls)")
     serve.add_argument("--run-id", help="join only the run with this id")
     serve.add_argument("--timeout", type=float, default=60.0,
                        help="seconds to wait for the orchestrator")

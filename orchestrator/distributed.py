@@ -154,7 +154,7 @@ class Orchestrator:
 
     def __init__(self, exp: Experiment, run_id: str, recorder: RecordingWriter, folder: Path,
                  *, progress=None, external: bool = False, listen: str | None = None,
-                 secure: bool = True, tls: Path | None = None) -> None:
+                 secure: bool = True, tls: Path | None = None, mesh: bool = False) -> None:
         self.exp = exp
         self.run_id = run_id
         self.keys = bus.Keys(run_id)
@@ -166,6 +166,10 @@ class Orchestrator:
         # Secured (the default): the run's own credentials and access rules, see access.py.
         self.secure = secure
         self.tls = Path(tls) if tls is not None else None
+        # a secured mesh: the participants link directly (bus.py, access.mesh_acl)
+        self.mesh = mesh
+        if mesh and (self.tls is None or not secure):
+            raise ValueError("a mesh is secured and needs TLS: give tls, not secure=False")
         if self.tls is not None:
             self.endpoint = bus.tls_endpoint(self.endpoint)
         # one process per participant, or per [placement] group: credentials, logs and
@@ -250,6 +254,9 @@ class Orchestrator:
                 env[access.CREDENTIALS_ENV] = str(access.RunAccess.path(self.folder, name))
             if self.tls is not None:
                 cmd += ["--tls", str(self.tls)]
+            if self.mesh:
+                # its own listener, on a port the kernel picks; gossip tells its peers
+                cmd += ["--mesh", "--listen", "tls/127.0.0.1:0"]
             with open(log_path, "wb") as out:
                 # Own session: Ctrl-C in the terminal reaches the orchestrator only, which
                 # then ends the participants itself, in order.
@@ -568,6 +575,7 @@ class Orchestrator:
         deadline = time.monotonic() + self.exp.startup_timeout
         if self.external:
             tls = f" --tls {self.tls}" if self.tls is not None else ""
+            tls += " --mesh" if self.mesh else ""
             if self.access is None:
                 hint = " ".join(
                     f"\n  cosim serve {name} --experiment {self.exp.source} --connect "
@@ -748,11 +756,14 @@ class Orchestrator:
             tls = access.TlsFiles.from_folder(self.tls, bus.ORCHESTRATOR)
             cert_names = {name: exp.process_of(name) for name in self.peers}
         acl = access.run_acl(self.run_id, users, produces, cert_names, adminspace,
-                             lobby={name: exp.process_of(name) for name in self.peers})
+                             lobby={name: exp.process_of(name) for name in self.peers},
+                             mesh=self.mesh)
         mine = run_access.credentials[bus.ORCHESTRATOR]
+        # (a mesh has no passwords: its sessions are known by their certificates)
         return bus.Security(mine.user, mine.password,
-                            dictionary=self.folder / access.ACCESS_FOLDER / access.DICTIONARY,
-                            acl=acl, tls=tls)
+                            dictionary=None if self.mesh else
+                            self.folder / access.ACCESS_FOLDER / access.DICTIONARY,
+                            acl=acl, tls=tls, mesh=self.mesh)
 
     def run(self) -> RunOutcome:
         outcome = self.outcome
@@ -812,7 +823,8 @@ class Orchestrator:
             if self._wait_ready(down):
                 probe = LatencyProbe(session, self.keys, list(self.peers),
                                      probe_period(self.external),
-                                     node="peer" if self.access is None else "client")
+                                     node="peer" if self.access is None or self.mesh
+                                     else "client")
                 probe.start()
                 try:
                     self._step_loop(session, down)

@@ -305,7 +305,7 @@ def _figures(exp: Experiment, channels: dict[str, Any] | None, stride: int,
 def execute(exp: Experiment, out_dir: Path | None, *, in_process: bool = False,
             external: bool = False, listen: str | None = None, quiet: bool = False,
             run_id: str | None = None, force: bool = False, secure: bool = True,
-            tls: Path | None = None,
+            tls: Path | None = None, mesh: bool = False,
             ) -> tuple[int, RunFolder, dict[str, Any]]:
     """Run ``exp``; returns (exit code, run folder, summary). Exit 0 = completed.
 
@@ -319,14 +319,14 @@ def execute(exp: Experiment, out_dir: Path | None, *, in_process: bool = False,
               " (cleared with --force)" if force else "")
     try:
         return _execute(exp, folder, run_id, in_process=in_process, external=external,
-                        listen=listen, quiet=quiet, secure=secure, tls=tls)
+                        listen=listen, quiet=quiet, secure=secure, tls=tls, mesh=mesh)
     finally:
         folder.release()
 
 
 def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: bool,
              external: bool, listen: str | None, quiet: bool, secure: bool = True,
-             tls: Path | None = None,
+             tls: Path | None = None, mesh: bool = False,
              ) -> tuple[int, RunFolder, dict[str, Any]]:
     execution = "in_process" if in_process else ("external" if external else "processes")
     try:
@@ -351,7 +351,8 @@ def _execute(exp: Experiment, folder: RunFolder, run_id: str, *, in_process: boo
             from cosim.orchestrator.distributed import Orchestrator
 
             orch = Orchestrator(exp, run_id, recorder, folder.path, progress=progress,
-                                external=external, listen=listen, secure=secure, tls=tls)
+                                external=external, listen=listen, secure=secure, tls=tls,
+                                mesh=mesh)
             outcome = orch.run()
             del orch  # its buffers and session, before the recording is read back
         record_events(exp, recorder, outcome.last_completed)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from cosim.orchestrator.config import load_experiment, load_experiment_text
 from cosim.orchestrator.progress import Progress
@@ -51,12 +53,34 @@ def _builder(exp: Experiment, name: str) -> Callable[[], Participant]:
     return lambda: kind.build(cfg.params, exp.context(name))
 
 
+def mesh_rules(exp: Experiment, run_id: str, process: str,
+               adminspace: bool = False) -> dict[str, Any]:
+    """The access rules of ``process``'s session in a secured mesh (access.mesh_acl): what
+    each process that produces for it may put on its inbox, and whose inbox subscription it
+    takes (each process it produces for)."""
+    keys = bus.Keys(run_id)
+    here = process
+    inbound: dict[str, set[str]] = {}
+    consumers: dict[str, str] = {}
+    for link in exp.links.values():
+        src, dst = exp.process_of(link.src), exp.process_of(link.dst)
+        if src == dst:
+            continue  # a call inside one process: never on the bus
+        if dst == here:
+            inbound.setdefault(src, set()).add(
+                keys.data(exp.lead_of(link.dst), link.src, link.src_port))
+        elif src == here:
+            consumers[dst] = exp.lead_of(link.dst)
+    return access.mesh_acl(run_id, {p: sorted(k) for p, k in inbound.items()}, consumers,
+                           adminspace)
+
+
 def security_of(name: str, credentials: Path | None, tls: Path | None, run_id: str | None,
-                timeout: float) -> tuple[bus.Security, str]:
+                timeout: float, mesh: bool = False) -> tuple[bus.Security, str]:
     """The session security of a served participant and the run it may join.
 
     Raises AccessError naming what is wrong (no credentials, another participant's, another
-    run's)."""
+    run's, a mesh without TLS)."""
     path = credentials or (Path(os.environ[access.CREDENTIALS_ENV])
                            if os.environ.get(access.CREDENTIALS_ENV) else None)
     if path is None:
@@ -73,23 +97,33 @@ def security_of(name: str, credentials: Path | None, tls: Path | None, run_id: s
     if run_id is not None and cred.run_id != run_id:
         raise access.AccessError(f"the credentials file {path} is for run {cred.run_id!r}, "
                                  f"not --run-id {run_id!r}")
+    if mesh and tls is None:
+        raise access.AccessError(f"{name}: --mesh needs --tls DIR: in a mesh each process is "
+                                 "known by its certificate (docs/security.md)")
     files = access.TlsFiles.from_folder(tls, name) if tls is not None else None
     return bus.Security(cred.user, cred.password, tls=files, adminspace=cred.adminspace,
-                        connect_timeout=timeout), cred.run_id
+                        connect_timeout=timeout, mesh=mesh), cred.run_id
 
 
 def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/127.0.0.1:0",
           run_id: str | None = None, timeout: float = 60.0, quiet: bool = False,
           credentials: Path | None = None, tls: Path | None = None,
-          insecure: bool = False) -> int:
+          insecure: bool = False, mesh: bool = False) -> int:
     """`cosim serve`: host one participant of an experiment; returns the exit code.
 
     It says on stderr what it waits for and which run it joined, shows step progress like
     `cosim run` (not with ``quiet``) and ends with how many steps it completed. Unless
     ``insecure``, it joins as a Zenoh client of the orchestrator with the run's
     credentials (``credentials`` or $COSIM_CREDENTIALS), and with mutual TLS given a
-    ``tls`` folder; ``listen`` is then unused (it accepts no connection).
+    ``tls`` folder; ``listen`` is then unused (it accepts no connection). With ``mesh``
+    (TLS required) it asks to join as a client, then opens a peer session that listens on
+    ``listen`` (over tls/) for its neighbours, with the access rules the orchestrator's
+    experiment gives it (mesh_rules).
     """
+    if mesh and insecure:
+        print("error: --mesh and --insecure exclude each other (a mesh is secured: mutual "
+              "TLS and access rules on every session)", file=sys.stderr)
+        return 2
     try:
         local = load_experiment(experiment_path)
     except ExperimentError as err:
@@ -105,9 +139,10 @@ def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/
         if insecure:
             session = bus.open_session([listen], [connect])
         else:
-            security, run_id = security_of(name, credentials, tls, run_id, timeout)
+            security, run_id = security_of(name, credentials, tls, run_id, timeout, mesh)
             if security.tls is not None:
                 connect = bus.tls_endpoint(connect)
+            # (in a mesh: the lobby's session, a client; its rules come with the experiment)
             session = bus.open_session([], [connect], security)
     except access.AccessError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -136,6 +171,16 @@ def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/
             print(f"error: the orchestrator's experiment has no process {name!r}",
                   file=sys.stderr)
             return 2
+        if mesh and not insecure:
+            session.close()
+            session = None
+            rules = mesh_rules(exp, configure.run_id, name, security.adminspace)
+            try:
+                session = bus.open_session([bus.tls_endpoint(listen)], [connect],
+                                           dataclasses.replace(security, acl=rules))
+            except bus.BusError as err:
+                print(f"error: {err}", file=sys.stderr)
+                return 2
         node = Node(session, exp, configure.run_id, name,
                     builds={member: _builder(exp, member) for member in members})
         _say(f"{name}: joined run {configure.run_id} ({exp.steps} steps)")
@@ -151,4 +196,5 @@ def serve(name: str, experiment_path: Path, *, connect: str, listen: str = "tcp/
         _say(f"{name}: {node.last_done + 1}/{exp.steps} steps completed, exit code {code}")
         return code
     finally:
-        session.close()
+        if session is not None:
+            session.close()

@@ -4,10 +4,19 @@ Everything here is Zenoh's own security, configured: user/password authenticatio
 (``transport/auth/usrpwd``), access control (``access_control``) and TLS with mutual
 authentication (``transport/link/tls``). Nothing of our own travels on the wire.
 
-The topology this assumes (bus.secure_config): the orchestrator's session is the only one
-that listens; every participant is a Zenoh client of it, so every message between two
-participants passes the orchestrator's session, and that is where the rules are enforced.
-A participant never accepts a connection, so it never needs anyone else's password.
+Two topologies (bus.session_config):
+
+- the star (the default): the orchestrator's session is the only one that listens; every
+  participant is a Zenoh client of it, so every message between two participants passes
+  the orchestrator's session, and that is where the rules are enforced (``run_acl``). A
+  participant never accepts a connection, so it never needs anyone else's password.
+- the mesh (``--mesh``, TLS only): every session is a Zenoh peer that listens, and data
+  flows on direct links between the participants. Each participant's session enforces
+  rules on what reaches it (``mesh_acl``): only its links' producers may put on its inbox,
+  only the orchestrator may send it control. Identity is the certificate's common name
+  alone: Zenoh's user-password check on a link that a session accepts needs the
+  connecting peer's password in its dictionary, so a password scheme would have each
+  participant hold its neighbours' passwords.
 """
 
 from __future__ import annotations
@@ -149,7 +158,7 @@ def _rule(rule_id: str, messages: list[str], keys: list[str], flow: str) -> dict
 
 def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
             cert_names: dict[str, str] | None = None, adminspace: bool = False,
-            lobby: dict[str, str] | None = None) -> dict[str, Any]:
+            lobby: dict[str, str] | None = None, mesh: bool = False) -> dict[str, Any]:
     """The ``access_control`` section of the orchestrator's session for one run.
 
     Default deny. ``users`` maps each participant (and the orchestrator) to its Zenoh
@@ -174,25 +183,38 @@ def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
     what its allowed subscriptions and queries ask for. No remote session may query the
     admin space (``@/...``) through the orchestrator; with ``adminspace`` (the latency
     probe is on) the orchestrator's own session may query the participants'.
+
+    With ``mesh`` the subjects are certificates only (``cert_names`` is then required and
+    ``users`` unused): nobody has a password in a mesh (see the module's docstring).
     """
+    if mesh and not cert_names:
+        raise ValueError("a mesh's access rules match certificates: give cert_names")
     base = f"cosim/{run_id}"
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    cert_names = cert_names or {}
+    cert_names = dict(cert_names or {})
+    if mesh:
+        # a tool acting for the operator holds the orchestrator's certificate
+        cert_names.setdefault(ORCHESTRATOR, ORCHESTRATOR)
 
     made: dict[tuple[str, str], str] = {}
 
     def subject(name: str) -> str:
         # One subject per process: the participants of a [placement] group share their
         # process's user (and certificate), and its policies are the union of theirs.
-        who = (users[name], cert_names.get(name, ""))
+        who = ("" if mesh else users[name], cert_names.get(name, ""))
         if who in made:
             return made[who]
-        entry: dict[str, Any] = {"id": f"s-{name}", "usernames": [users[name]]}
+        entry: dict[str, Any] = {"id": f"s-{name}"}
+        if not mesh:
+            entry["usernames"] = [users[name]]
         if name in cert_names:
             # With TLS both must match: the certificate and the password.
             entry["cert_common_names"] = [cert_names[name]]
+        if len(entry) == 1:
+            raise ValueError(f"{name!r} has neither a user nor a certificate name: a subject "
+                             "of nothing would match every session")
         subjects.append(entry)
         made[who] = entry["id"]
         return entry["id"]
@@ -230,6 +252,47 @@ def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
     rules.extend(operator)
     policies.append({"id": "p-operator", "rules": [r["id"] for r in operator],
                      "subjects": [subject(ORCHESTRATOR)]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def mesh_acl(run_id: str, inbound: dict[str, list[str]], consumers: dict[str, str],
+             adminspace: bool = False) -> dict[str, Any]:
+    """The ``access_control`` section of one participant process's session in a mesh.
+
+    Default deny; subjects are certificate common names: the orchestrator's
+    (``orchestrator``) and each neighbour process's (its name). ``inbound`` maps each
+    process that produces for this one to the data keys it may put here (``<base>/to/
+    <lead>/data/<its participant>/<port>``, one per link); ``consumers`` maps each process
+    this one produces for to its lead, whose inbox subscription (``<base>/to/<lead>/**``)
+    is the only declaration taken from it. Ingress from a neighbour is nothing else: not
+    another's outputs, not control, not a query. The orchestrator may send everything on
+    the run's keys (its grants, aborts, declarations, status and service queries; with
+    ``adminspace``, its latency probe's queries on ``@/``). Egress goes to these subjects
+    only, so a stranger's certificate signed by the same CA gets nothing from here either.
+    """
+    base = f"cosim/{run_id}"
+    run_keys = [f"{base}/**", f"cosim/lobby/{run_id}/**"]
+    orchestrator_keys = [*run_keys, "@/**"] if adminspace else run_keys
+    rules = [_rule("orchestrator-send", _ALL_MESSAGES, orchestrator_keys, "ingress"),
+             _rule("orchestrator-receive", _ALL_MESSAGES, orchestrator_keys, "egress")]
+    subjects = [{"id": "s-orchestrator", "cert_common_names": [ORCHESTRATOR]}]
+    policies = [{"id": "p-orchestrator", "rules": ["orchestrator-send",
+                                                   "orchestrator-receive"],
+                 "subjects": ["s-orchestrator"]}]
+    for neighbour in sorted(set(inbound) | set(consumers)):
+        if neighbour == ORCHESTRATOR:
+            raise ValueError("no participant process may be called 'orchestrator'")
+        own = [_rule(f"{neighbour}-receive", _ALL_MESSAGES, run_keys, "egress")]
+        if neighbour in inbound:
+            own.append(_rule(f"{neighbour}-put", ["put"], inbound[neighbour], "ingress"))
+        if neighbour in consumers:
+            own.append(_rule(f"{neighbour}-sub", ["declare_subscriber"],
+                             [f"{base}/to/{consumers[neighbour]}/**"], "ingress"))
+        rules.extend(own)
+        subjects.append({"id": f"s-{neighbour}", "cert_common_names": [neighbour]})
+        policies.append({"id": f"p-{neighbour}", "rules": [r["id"] for r in own],
+                         "subjects": [f"s-{neighbour}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 

@@ -4,9 +4,11 @@ Multicast scouting is off so that nothing is found by accident. A secured run (t
 default, see access.py and docs/security.md) is a star: the orchestrator's session is the
 only listener, each participant is a Zenoh client of it authenticated by user and password
 (and by certificate with TLS), and the orchestrator's session routes every message under
-its access-control rules. An insecure run (``--insecure``) is peer to peer: peers learn
-each other's locators by gossip through the endpoint they connect to, and data flows
-directly between participants.
+its access-control rules. A secured mesh (``--tls DIR --mesh``) and an insecure run
+(``--insecure``) are peer to peer: every participant listens too, peers learn each other's
+locators by gossip through the orchestrator they connect to, and data flows directly
+between participants; in the mesh every link is mutual TLS and every session enforces its
+own access rules on what reaches it.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class Security:
     its ``acl``; a participant's has only its own user and password. ``tls`` adds mutual
     TLS: the session then speaks tls/ only. ``adminspace`` (read-only) is for a
     participant the orchestrator's latency probe times (netprobe.py); the orchestrator's
-    own admin space is always off in a secured run.
+    own admin space is always off in a secured run. In a ``mesh`` each session enforces its
+    own ``acl`` and none has a password.
     """
 
     user: str
@@ -53,6 +56,14 @@ class Security:
     tls: TlsFiles | None = None
     adminspace: bool = False
     connect_timeout: float = 10.0
+    # a secured mesh: every session a peer, identified by its certificate alone (no
+    # user-password step: see access.py), ``tls`` required
+    mesh: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mesh and self.tls is None:
+            raise ValueError("a secured mesh needs TLS: its sessions are known by their "
+                             "certificates")
 
 
 def _insert(config: zenoh.Config, key: str, value: Any) -> None:
@@ -72,29 +83,38 @@ def session_config(listen: list[str], connect: list[str],
         _insert(config, "adminspace/enabled", True)
         return config
     listener = bool(listen)
-    # The participants are clients: they accept no connection, so they need nobody's
-    # password, and everything they send passes the orchestrator's rules.
+    # In the star the participants are clients: they accept no connection, so they need
+    # nobody's password, and everything they send passes the orchestrator's rules. In the
+    # mesh a participant listens for its peers and enforces its own rules.
     _insert(config, "mode", "peer" if listener else "client")
-    _insert(config, "adminspace/enabled", security.adminspace and not listener)
-    _insert(config, "transport/auth/usrpwd/user", security.user)
-    _insert(config, "transport/auth/usrpwd/password", security.password)
-    if security.dictionary is not None:
-        _insert(config, "transport/auth/usrpwd/dictionary_file", str(security.dictionary))
+    _insert(config, "adminspace/enabled", security.adminspace)
+    if not security.mesh:
+        _insert(config, "transport/auth/usrpwd/user", security.user)
+        _insert(config, "transport/auth/usrpwd/password", security.password)
+        if security.dictionary is not None:
+            _insert(config, "transport/auth/usrpwd/dictionary_file", str(security.dictionary))
     if security.acl is not None:
         _insert(config, "access_control", security.acl)
-    if not listener:
+    if connect:
         # Wait for the orchestrator up to the timeout (it may start later), retrying often.
         _insert(config, "connect/timeout_ms", int(security.connect_timeout * 1000))
+        _insert(config, "connect/exit_on_failure", True)
         _insert(config, "connect/retry", {"period_init_ms": 50, "period_max_ms": 500,
                                           "period_increase_factor": 2})
+    if security.mesh and listener:
+        # Peers learn each other's locators from the orchestrator and link directly.
+        _insert(config, "scouting/gossip/enabled", True)
     tls = security.tls
     if tls is not None:
         _insert(config, "transport/link/protocols", ["tls"])
         _insert(config, "transport/link/tls/root_ca_certificate", str(tls.ca))
         _insert(config, "transport/link/tls/enable_mtls", True)
-        side = "listen" if listener else "connect"
-        _insert(config, f"transport/link/tls/{side}_certificate", str(tls.cert))
-        _insert(config, f"transport/link/tls/{side}_private_key", str(tls.key))
+        # A mesh session both accepts links and makes them (to the peers it hears of).
+        sides = ("listen", "connect") if security.mesh else (
+            ("listen",) if listener else ("connect",))
+        for side in sides:
+            _insert(config, f"transport/link/tls/{side}_certificate", str(tls.cert))
+            _insert(config, f"transport/link/tls/{side}_private_key", str(tls.key))
     return config
 
 

@@ -576,8 +576,13 @@ class Node:
             for hosted in self.hosted:
                 self._send_up(hosted, self._hello(hosted.name, ready=False))
             self._handshake()
-            log.debug("%s: stepping; Zenoh peers: %d", self.name,
-                      len(list(self.session.info.peers_zid())))
+            # Zenoh peers linked to this process's session (the orchestrator, and in a mesh
+            # or an insecure run its neighbours; none for a client of the star): the
+            # summary shows whether the links are direct.
+            peers = len(list(self.session.info.peers_zid()))
+            if peers:
+                self.counters["zenoh_peers"] = peers
+            log.debug("%s: stepping; Zenoh peers: %d", self.name, peers)
             try:
                 with quiet_gc(), (prompt_gil_handover() if self.realtime
                                   else contextlib.nullcontext()):

@@ -12,7 +12,8 @@ from cosim.orchestrator import cli as cosim_cli
 from tests.helpers import PATIENCE
 
 MEASURED_WITHOUT_HELICS = ("in_process", "distributed", "distributed_insecure",
-                           "distributed_delay1", "strict", "zenoh_roundtrip")
+                           "distributed_delay1", "strict", "zenoh_roundtrip",
+                           "distributed_mesh", "distributed_mesh_delay1")
 
 
 @pytest.mark.skipif(importlib.util.find_spec("helics") is None,
@@ -32,6 +33,9 @@ def test_bench_lockstep_quick_json_has_every_figure(cli):
         ("in_process", "distributed", "in_process_over_distributed"),
         ("strict", "distributed", "strict_over_distributed"),
         ("distributed", "distributed_insecure", "secure_over_insecure"),
+        ("distributed_mesh", "zenoh_roundtrip", "mesh_over_zenoh_roundtrip"),
+        ("distributed_mesh", "distributed", "mesh_over_star"),
+        ("distributed_mesh_delay1", "zenoh_roundtrip", "mesh_delay1_over_zenoh_roundtrip"),
     ):
         assert ratios[key] == figures[numerator] / figures[denominator], key
 

@@ -29,7 +29,7 @@ def test_bench_scale_prints_a_row_per_shape_delay_and_size_with_positive_figures
     assert set(rows) == {(shape, delay, n) for shape in SHAPES for delay in DELAYS
                          for n in (2, 3)}
     for key, cells in rows.items():
-        assert len(cells) == 5, key  # in-process, distributed, HELICS and two ratios
+        assert len(cells) == 7, key  # in-process, distributed, mesh, HELICS, three ratios
         # Printed rounded (a stalled run can show 0); the JSON test checks the figures are > 0.
         assert min(map(_figure, cells)) >= 0, key
 
@@ -48,6 +48,7 @@ def test_bench_scale_json_has_every_engine_of_every_configuration(cli):
             assert figures["samples"][key] == [row[engine]], key
         assert row["distributed_over_helics"] == row["distributed"] / row["helics"]
         assert row["in_process_over_distributed"] == row["in_process"] / row["distributed"]
+        assert row["mesh_over_distributed"] == row["mesh"] / row["distributed"]
 
 
 def test_bench_scale_refuses_a_size_below_two(cli):

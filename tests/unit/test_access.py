@@ -113,3 +113,67 @@ def test_a_groups_user_holds_the_union_of_its_members_rules_and_nothing_else():
     assert bus.Keys.lobby("r", "actuated") in _allowed(acl, "a", "query")
     assert bus.Keys.lobby("r", "plant") not in _allowed(acl, "a", "query")
     assert keys.up("controller") not in _allowed(acl, "a", "put")
+
+
+def _allowed_cn(acl: dict, name: str, message: str, flow: str = "ingress") -> set[str]:
+    subjects = {s["id"] for s in acl["subjects"] if name in s["cert_common_names"]}
+    rules = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
+    return {key for r in acl["rules"] if r["id"] in rules and message in r["messages"]
+            and flow in r["flows"] for key in r["key_exprs"]}
+
+
+def _motor_arm(*overrides: str):
+    from cosim.orchestrator.config import load_experiment
+    from tests.helpers import ROOT
+
+    return load_experiment(ROOT / "experiments" / "motor_arm2.toml", overrides=list(overrides))
+
+
+def test_in_a_mesh_a_process_takes_from_each_neighbour_only_its_links_outputs():
+    from cosim.orchestrator.serve import mesh_rules
+
+    keys = bus.Keys("r")
+    # plant and motor in process "actuated"; the controller alone
+    exp = _motor_arm('placement.actuated=["plant", "motor"]')
+    actuated = mesh_rules(exp, "r", "actuated")
+    controller = mesh_rules(exp, "r", "controller")
+    for acl in (actuated, controller):
+        assert acl["enabled"] and acl["default_permission"] == "deny"
+        assert all("usernames" not in s for s in acl["subjects"])  # certificates only
+    # the controller's command reaches the group on its lead's inbox; nothing else of it
+    lead = exp.lead_of("motor")
+    assert _allowed_cn(actuated, "controller", "put") == {
+        keys.data(lead, "controller", "command")}
+    assert _allowed_cn(actuated, "controller", "declare_subscriber") == {
+        keys.inbox("controller")}
+    assert _allowed_cn(controller, "actuated", "put") == {keys.data("controller", "plant",
+                                                                   "state")}
+    assert _allowed_cn(controller, "actuated", "declare_subscriber") == {
+        keys.inbox(lead)}
+    for acl, neighbour in ((actuated, "controller"), (controller, "actuated")):
+        for message in ("query", "reply", "declare_queryable", "liveliness_token"):
+            assert _allowed_cn(acl, neighbour, message) == set(), message
+    # the orchestrator may send control and ask; nobody else has a subject at all
+    assert "cosim/r/**" in _allowed_cn(actuated, "orchestrator", "put")
+    names = {n for s in actuated["subjects"] for n in s["cert_common_names"]}
+    assert names == {"orchestrator", "controller"}
+    assert not any(k.startswith("@") for r in actuated["rules"] for k in r["key_exprs"])
+    probed = mesh_rules(exp, "r", "actuated", adminspace=True)
+    assert "@/**" in _allowed_cn(probed, "orchestrator", "query")
+    assert "@/**" not in _allowed_cn(probed, "controller", "query")
+
+
+def test_a_mesh_needs_tls_and_its_run_rules_match_certificates_only():
+    keys = bus.Keys("r")
+    with pytest.raises(ValueError, match="needs TLS"):
+        bus.Security("u", "p", mesh=True)
+    with pytest.raises(ValueError, match="cert_names"):
+        run_acl("r", {"orchestrator": "o", "plant": "p"}, {"plant": []}, mesh=True)
+    acl = run_acl("r", {"orchestrator": "o", "plant": "p"},
+                  {"plant": [keys.data("controller", "plant", "state")]},
+                  {"plant": "plant"}, mesh=True)
+    assert all("usernames" not in s for s in acl["subjects"])
+    assert keys.data("controller", "plant", "state") in _allowed_cn(acl, "plant", "put")
+    # the operator's tools hold the orchestrator's certificate: its subject is that name
+    operator = next(s for s in acl["subjects"] if s["id"] == "s-orchestrator")
+    assert operator == {"id": "s-orchestrator", "cert_common_names": ["orchestrator"]}

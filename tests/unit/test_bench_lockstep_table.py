@@ -13,5 +13,6 @@ def test_a_row_not_measured_shows_its_reason_and_the_others_their_rate():
     lines = format_table(figures).splitlines()
     assert lines[0] == "lock-step benchmark, 2-DoF arm + PD, 300 steps, payload 123 B"
     assert lines[1].split() == ["in-process", "1,000", "steps/s"]
-    assert lines[7].endswith("not measured: helics is not installed")
+    helics = next(line for line in lines if ROWS["helics"] in line)
+    assert helics.endswith("not measured: helics is not installed")
     assert lines[-1].split() == ["delay1_over_delay0", "1.50"]

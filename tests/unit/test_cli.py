@@ -51,3 +51,25 @@ def test_verbose_sets_only_cosims_loggers_to_debug():
         assert not logging.getLogger("zenoh").isEnabledFor(logging.DEBUG)
     finally:
         logging.getLogger("cosim").setLevel(logging.NOTSET)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "experiments/quickstart.toml", "--mesh"], "--mesh needs --tls DIR"),
+    (["run", "experiments/quickstart.toml", "--mesh", "--tls", "tls", "--in-process"],
+     "--in-process has no bus"),
+    (["serve", "plant", "--experiment", "experiments/quickstart.toml", "--connect",
+      "tcp/127.0.0.1:1", "--mesh", "--insecure"], "--mesh and --insecure exclude"),
+    (["serve", "plant", "--experiment", "experiments/quickstart.toml", "--connect",
+      "tcp/127.0.0.1:1", "--mesh", "--credentials", "credentials.json", "--timeout", "0"],
+     "--mesh needs --tls DIR"),
+])
+def test_a_mesh_without_tls_or_with_no_bus_is_refused_before_anything_runs(
+        argv, message, capsys, tmp_path, monkeypatch):
+    from tests.helpers import ROOT
+
+    monkeypatch.chdir(ROOT)
+    (tmp_path / "credentials.json").write_text(
+        '{"run_id": "r", "name": "plant", "user": "u", "password": "p"}')
+    argv = [str(tmp_path / a) if a == "credentials.json" else a for a in argv]
+    assert cli.main(argv) == 2
+    assert message in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import importlib.util
+import json
 import math
 import os
 import queue
@@ -306,6 +307,7 @@ def zenoh_roundtrip(
     receive: ReceiveMode = "fifo",
     express: bool = False,
     on_pids: Callable[[list[int]], Any] | None = None,
+    tls: Path | None = None,
 ) -> float:
     """Raw zenoh-python publish/subscribe round trips per second between two peer PROCESSES.
 
@@ -318,13 +320,15 @@ def zenoh_roundtrip(
     pushing into a ``queue.SimpleQueue`` and a blocking ``get()`` on the main thread, as the
     cosim runtime does). Publishers are reliable with congestion control BLOCK; ``express``
     turns batching off. A probe handshake precedes the timed exchange, which alone is timed.
-    ``on_pids`` is called with the child pids just before they are cleaned up.
+    ``on_pids`` is called with the child pids just before they are cleaned up. With ``tls``
+    (a folder laid out as docker/make-test-ca.sh writes it, with ``plant`` and
+    ``controller`` certificates) the link is mutual TLS instead of TCP, as in a secured mesh.
     """
     if receive not in ("queue", "fifo"):
         raise ValueError(f"receive must be 'queue' or 'fifo', got {receive!r}")
     port = _free_port()
     data = bytes(payload)
-    mode_args = [receive, "1" if express else "0"]
+    mode_args = [receive, "1" if express else "0", str(tls) if tls is not None else ""]
 
     def body(group: _Group) -> float:
         key = f"cosim/bench/{os.getpid()}/{port}"
@@ -517,13 +521,26 @@ def _check(cond: bool, message: str) -> None:
         raise RuntimeError(message)
 
 
-def _zenoh_session(port: int, listen: bool) -> Any:
+def _zenoh_session(port: int, listen: bool, tls: str = "", name: str = "") -> Any:
+    """A peer session on loopback TCP, or with ``tls`` (a test CA folder) mutual TLS with
+    ``name``'s certificate."""
     import zenoh
 
     conf = zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
-    endpoint = f'["tcp/127.0.0.1:{port}"]'
+    endpoint = f'["{"tls" if tls else "tcp"}/127.0.0.1:{port}"]'
+    if tls:
+        folder = Path(tls)
+        conf.insert_json5("transport/link/protocols", '["tls"]')
+        conf.insert_json5("transport/link/tls/root_ca_certificate",
+                          json.dumps(str(folder / "ca.pem")))
+        conf.insert_json5("transport/link/tls/enable_mtls", "true")
+        for side in ("listen", "connect"):
+            conf.insert_json5(f"transport/link/tls/{side}_certificate",
+                              json.dumps(str(folder / name / "cert.pem")))
+            conf.insert_json5(f"transport/link/tls/{side}_private_key",
+                              json.dumps(str(folder / name / "key.pem")))
     if listen:
         conf.insert_json5("listen/endpoints", endpoint)
         conf.insert_json5("connect/endpoints", "[]")
@@ -569,7 +586,7 @@ class _ZenohEnd:
 def _role_zenoh_plant(argv: list[str]) -> None:
     port, key, steps, receive, express = int(argv[0]), argv[1], int(argv[2]), argv[3], argv[4]
     ctl = _Control()
-    session = _zenoh_session(port, listen=True)
+    session = _zenoh_session(port, listen=True, tls=argv[5], name="plant")
     try:
         end = _ZenohEnd(session, f"{key}/y", f"{key}/u", receive, express == "1")
         try:
@@ -618,7 +635,7 @@ def _role_zenoh_plant(argv: list[str]) -> None:
 def _role_zenoh_controller(argv: list[str]) -> None:
     port, key, steps, receive, express = int(argv[0]), argv[1], int(argv[2]), argv[3], argv[4]
     ctl = _Control()
-    session = _zenoh_session(port, listen=False)
+    session = _zenoh_session(port, listen=False, tls=argv[5], name="controller")
     try:
         end = _ZenohEnd(session, f"{key}/u", f"{key}/y", receive, express == "1")
         try:

@@ -122,7 +122,7 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
         tls = base / "tls"
         why = make_test_certificates(tls, ["plant", "controller"])
         if why is not None:
-            for name in ("distributed_mesh", "distributed_mesh_delay1"):
+            for name in ("distributed_mesh", "distributed_mesh_delay1", "zenoh_roundtrip_tls"):
                 not_measured[name] = why
             log.warning("mesh rows not measured: %s", why)
         in_process_steps = max(steps * 10, 20000)
@@ -147,6 +147,8 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
             "strict": (lambda: _run(_experiment(steps, mode="strict", base=base),
                                     base / "strict", in_process=False)),
             "zenoh_roundtrip": lambda: baselines.zenoh_roundtrip(steps, payload),
+            # the same over mutual TLS: what a mesh's links cost before any cosim code
+            "zenoh_roundtrip_tls": lambda: baselines.zenoh_roundtrip(steps, payload, tls=tls),
             "helics": lambda: baselines.helics_exchange(steps, payload),
         }
         for _ in range(rounds):
@@ -181,6 +183,8 @@ def bench_lockstep(steps: int = 5000, quick: bool = False, rounds: int = 3) -> d
         ratios["mesh_over_star"] = result["distributed_mesh"] / result["distributed"]
         ratios["mesh_delay1_over_zenoh_roundtrip"] = (result["distributed_mesh_delay1"]
                                                       / result["zenoh_roundtrip"])
+        ratios["mesh_over_zenoh_roundtrip_tls"] = (result["distributed_mesh"]
+                                                   / result["zenoh_roundtrip_tls"])
     if result["helics"] is not None:
         ratios["distributed_over_helics"] = result["distributed"] / result["helics"]
     result["ratios"] = ratios
@@ -203,6 +207,7 @@ ROWS = {
     "distributed_mesh_delay1": "distributed, --tls --mesh (d=1)",
     "strict": "distributed (strict barrier)",
     "zenoh_roundtrip": "raw zenoh round trip",
+    "zenoh_roundtrip_tls": "raw zenoh round trip, mutual TLS",
     "helics": "HELICS (broker + 2 federates)",
 }
 

@@ -36,6 +36,13 @@ def test_zenoh_roundtrip(receive: str) -> None:
     _check_run(baselines.zenoh_roundtrip, receive=receive)
 
 
+def test_zenoh_roundtrip_over_mutual_tls(tmp_path) -> None:
+    from benchmarks.lockstep import make_test_certificates
+
+    assert make_test_certificates(tmp_path / "tls", ["plant", "controller"]) is None
+    _check_run(baselines.zenoh_roundtrip, tls=tmp_path / "tls")
+
+
 def test_zenoh_roundtrip_uses_two_processes() -> None:
     seen: list[list[int]] = []
     baselines.zenoh_roundtrip(20, b"", on_pids=seen.append)

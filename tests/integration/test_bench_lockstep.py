@@ -13,7 +13,8 @@ from tests.helpers import PATIENCE
 
 MEASURED_WITHOUT_HELICS = ("in_process", "distributed", "distributed_insecure",
                            "distributed_delay1", "strict", "zenoh_roundtrip",
-                           "distributed_mesh", "distributed_mesh_delay1")
+                           "distributed_mesh", "distributed_mesh_delay1",
+                           "zenoh_roundtrip_tls")
 
 
 @pytest.mark.skipif(importlib.util.find_spec("helics") is None,
@@ -36,6 +37,7 @@ def test_bench_lockstep_quick_json_has_every_figure(cli):
         ("distributed_mesh", "zenoh_roundtrip", "mesh_over_zenoh_roundtrip"),
         ("distributed_mesh", "distributed", "mesh_over_star"),
         ("distributed_mesh_delay1", "zenoh_roundtrip", "mesh_delay1_over_zenoh_roundtrip"),
+        ("distributed_mesh", "zenoh_roundtrip_tls", "mesh_over_zenoh_roundtrip_tls"),
     ):
         assert ratios[key] == figures[numerator] / figures[denominator], key
 

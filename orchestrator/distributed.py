@@ -742,11 +742,10 @@ class Orchestrator:
         exp = self.exp
         # A producer puts once per consuming process, on that process's lead inbox; links
         # inside a process never reach the bus.
-        produces = {
-            name: sorted({self.keys.data(exp.lead_of(link.dst), name, link.src_port)
-                          for link in exp.outputs_of(name)
-                          if exp.process_of(link.dst) != exp.process_of(name)})
-            for name in self.peers}
+        produces: dict[str, set[str]] = {name: set() for name in self.peers}
+        for link in exp.bus_links():
+            produces[link.src].add(self.keys.data(exp.lead_of(link.dst), link.src,
+                                                  link.src_port))
         # every participant acts with its process's credentials (and certificate)
         users = {bus.ORCHESTRATOR: run_access.user(bus.ORCHESTRATOR),
                  **{name: run_access.user(exp.process_of(name)) for name in self.peers}}
@@ -755,7 +754,9 @@ class Orchestrator:
         if self.tls is not None:
             tls = access.TlsFiles.from_folder(self.tls, bus.ORCHESTRATOR)
             cert_names = {name: exp.process_of(name) for name in self.peers}
-        acl = access.run_acl(self.run_id, users, produces, cert_names, adminspace,
+        acl = access.run_acl(self.run_id, users,
+                             {name: sorted(keys) for name, keys in produces.items()},
+                             cert_names, adminspace,
                              lobby={name: exp.process_of(name) for name in self.peers},
                              mesh=self.mesh)
         mine = run_access.credentials[bus.ORCHESTRATOR]

@@ -59,17 +59,14 @@ def mesh_rules(exp: Experiment, run_id: str, process: str,
     each process that produces for it may put on its inbox, and whose inbox subscription it
     takes (each process it produces for)."""
     keys = bus.Keys(run_id)
-    here = process
     inbound: dict[str, set[str]] = {}
     consumers: dict[str, str] = {}
-    for link in exp.links.values():
+    for link in exp.bus_links():
         src, dst = exp.process_of(link.src), exp.process_of(link.dst)
-        if src == dst:
-            continue  # a call inside one process: never on the bus
-        if dst == here:
+        if dst == process:
             inbound.setdefault(src, set()).add(
                 keys.data(exp.lead_of(link.dst), link.src, link.src_port))
-        elif src == here:
+        elif src == process:
             consumers[dst] = exp.lead_of(link.dst)
     return access.mesh_acl(run_id, {p: sorted(k) for p, k in inbound.items()}, consumers,
                            adminspace)

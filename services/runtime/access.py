@@ -210,7 +210,8 @@ def run_acl(run_id: str, users: dict[str, str], produces: dict[str, list[str]],
         if not mesh:
             entry["usernames"] = [users[name]]
         if name in cert_names:
-            # With TLS both must match: the certificate and the password.
+            # With TLS both must match, the certificate and the password (in a mesh the
+            # certificate alone).
             entry["cert_common_names"] = [cert_names[name]]
         if len(entry) == 1:
             raise ValueError(f"{name!r} has neither a user nor a certificate name: a subject "

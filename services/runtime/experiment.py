@@ -224,3 +224,9 @@ class Experiment:
 
     def outputs_of(self, name: str) -> list[LinkConfig]:
         return [link for link in self.links.values() if link.src == name]
+
+    def bus_links(self) -> list[LinkConfig]:
+        """The links between two processes of a distributed run: the ones on the bus, each
+        put on the consuming process's lead inbox (links inside a process are calls)."""
+        return [link for link in self.links.values()
+                if self.process_of(link.src) != self.process_of(link.dst)]

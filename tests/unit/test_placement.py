@@ -32,6 +32,14 @@ def test_a_group_hosts_its_members_in_the_experiments_order_and_receives_on_its_
     assert exp.lead_of("motor") == "plant" and exp.lead_of("controller") == "controller"
 
 
+def test_only_the_links_between_two_processes_are_on_the_bus():
+    assert {link.name for link in _load().bus_links()} == {"state", "command", "speed",
+                                                          "torque"}
+    grouped = _load('placement.actuated=["motor", "plant"]')
+    assert {link.name for link in grouped.bus_links()} == {"state", "command"}
+    assert _load('placement.all=["plant", "motor", "controller"]').bus_links() == []
+
+
 @pytest.mark.parametrize(("value", "message"), [
     ('["plant", "nobody"]', "unknown participant 'nobody'"),
     ('["plant", "plant"]', "'plant' is already placed in this group"),
